@@ -38,7 +38,7 @@ import numpy as np
 from fem.assembly import Discretisation
 from fem.material import SoilModel
 from fem.mesh import FootingMesh, footing_mesh
-from fem.newton import solve_increment
+from fem.newton import FreeBlockSolver, solve_increment
 
 
 class FootingAnalysisError(RuntimeError):
@@ -315,6 +315,8 @@ def analyse_footing(soil: SoilModel, problem: FootingProblem | None = None, step
     direction = np.where(footing_y, -1.0, 0.0)
     reached = [0.0]  # settlement after each attempt
 
+    solver = FreeBlockSolver(free)  # one ordering for every factorisation of the analysis
+
     def out_of_balance(state):
         return stepping.out_of_balance * abs(state[2][footing_y].sum())
 
@@ -328,7 +330,7 @@ def analyse_footing(soil: SoilModel, problem: FootingProblem | None = None, step
         step = min(step, delta_max - settlement[-1])
         result = solve_increment(body.evaluate, body.u, free, direction * step, start_tangent=K,
                                  reference=force0, tol=stepping.tolerance, max_iter=stepping.max_iter,
-                                 out_of_balance=out_of_balance)
+                                 out_of_balance=out_of_balance, solver=solver)
         if not result.converged:
             cuts += 1
             failures += 1

@@ -14,13 +14,16 @@ instead of being imposed as a jump on the constrained nodes. The iteration stops
 reports failure (for the caller to cut the step) on divergence, stagnation (the residual not
 halved over ``stagnation`` iterations), non-finite values or after ``max_iter`` iterations. A
 full step that does not lower the residual is halved up to ``line_search − 1`` times. The residual history is returned so that the quadratic convergence can
-be checked.
+be checked. The linear solves go through a :class:`FreeBlockSolver`, which the caller keeps over
+the increments of one analysis: one fill-reducing ordering for the fixed pattern of the mesh's
+tangents, and no second factorisation of a start tangent when a cut increment is retried.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 
@@ -38,14 +41,23 @@ class NewtonResult:
     accepted: bool = False  #: converged by the out-of-balance test, not by ``tol``
 
 
-def _solve(K, rhs):
-    # The tangent has a symmetric pattern and, even when the flow rule makes it unsymmetric, a
-    # dominant diagonal: a symmetric ordering with threshold pivoting keeps the fill (and time)
-    # of an elastic stiffness even where large parts of the body are at yield.
+#: SuperLU options of every factorisation. The tangent has a symmetric pattern and, even when the
+#: flow rule makes it unsymmetric, a dominant diagonal: a symmetric ordering with threshold
+#: pivoting keeps the fill (and time) of an elastic stiffness even where large parts of the body
+#: are at yield.
+_SUPERLU = dict(diag_pivot_thresh=0.01, options=dict(SymmetricMode=True))
+
+
+def _checked_solve(lu_factor, K, rhs):
+    """``K⁻¹ rhs`` by the factorisation ``lu_factor()`` of K, or NaN where it cannot be trusted."""
     try:
-        lu = spla.splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.01, options=dict(SymmetricMode=True))
+        lu = lu_factor()
     except RuntimeError:  # exactly singular: a mechanism; the caller cuts the increment
-        return np.full(rhs.shape, np.nan)
+        return None, np.full(rhs.shape, np.nan)
+    return lu, _checked(lu, K, rhs)
+
+
+def _checked(lu, K, rhs):
     x = lu.solve(rhs)
     # With small diagonal pivots the factorisation of a (numerically) singular tangent can be
     # silently wrong (relative solve residuals of order 1 were measured in cohesionless footings):
@@ -55,9 +67,78 @@ def _solve(K, rhs):
     return x
 
 
+def _solve(K, rhs):
+    """``K⁻¹ rhs`` (K sparse CSC), NaN where the factorisation cannot be trusted."""
+    return _checked_solve(lambda: spla.splu(K, permc_spec="MMD_AT_PLUS_A", **_SUPERLU), K, rhs)[1]
+
+
+class FreeBlockSolver:
+    """Solves with the free-free block ``K_ff`` of tangents that all share one sparsity pattern.
+
+    SuperLU's minimum-degree ordering depends on the pattern only, and the pattern of a mesh's
+    stiffness never changes: the ordering is computed once (the first factorisation's, so the
+    factors are those of :func:`_solve`), and each later tangent's ``K_ff``, already permuted and
+    in column order, is one gather of its data. The factorisations of the last matrix and of the
+    last start tangent (``start=True``) are kept: the start tangent handed again by the retry of a
+    cut increment is not factorised again. Matrices must not be modified after they are passed.
+    """
+
+    def __init__(self, free: np.ndarray):
+        self.free = np.asarray(free, dtype=bool)
+        self._pattern = None  # (indptr, indices) of the full CSR pattern
+        self._last = self._start = (None, None)  # (matrix, its factorisation)
+
+    def _setup(self, K: sp.csr_matrix) -> None:
+        free = self.free
+        block = K[free][:, free].tocsc()
+        lu = spla.splu(block, permc_spec="MMD_AT_PLUS_A", **_SUPERLU)
+        # perm_c[j] is the position of column j in the factorised matrix
+        self._order = np.argsort(lu.perm_c)
+        slots = sp.csr_matrix((np.arange(1, K.nnz + 1, dtype=np.float64), K.indices, K.indptr), shape=K.shape)
+        permuted = slots[free][:, free][self._order][:, self._order].tocsc()
+        permuted.sort_indices()
+        self._gather = permuted.data.astype(np.int64) - 1
+        self._block_indices, self._block_indptr = permuted.indices, permuted.indptr
+        self._pattern = (K.indptr.copy(), K.indices.copy())
+
+    def _block(self, K: sp.csr_matrix) -> sp.csc_matrix:
+        n = self._order.size
+        return sp.csc_matrix((K.data[self._gather], self._block_indices, self._block_indptr), shape=(n, n))
+
+    def _same_pattern(self, K) -> bool:
+        indptr, indices = self._pattern
+        return (K.indptr is indptr or np.array_equal(K.indptr, indptr)) and \
+            (K.indices is indices or np.array_equal(K.indices, indices))
+
+    def solve(self, K, rhs_free: np.ndarray, start: bool = False) -> np.ndarray:
+        """``K_ff⁻¹ rhs_free`` (free-dof vectors), NaN where the factorisation cannot be trusted;
+        ``start``: K is an increment's start tangent (its factorisation is kept for a retry)."""
+        K = K.tocsr()
+        if not K.has_canonical_format:
+            K = K.copy()
+            K.sum_duplicates()
+        if self._pattern is None or not self._same_pattern(K):
+            self._setup(K)
+            self._last = self._start = (None, None)
+        order = self._order
+        rhs = rhs_free[order]
+        block = self._block(K)
+        kept = next((lu for matrix, lu in (self._last, self._start) if matrix is K and lu is not None), None)
+        if kept is not None:
+            xp = _checked(kept, block, rhs)
+        else:
+            lu, xp = _checked_solve(lambda: spla.splu(block, permc_spec="NATURAL", **_SUPERLU), block, rhs)
+            self._last = (K, lu)
+            if start:
+                self._start = (K, lu)
+        x = np.empty_like(xp)
+        x[order] = xp
+        return x
+
+
 def solve_increment(evaluate, u_start, free, du_prescribed, *, start_tangent, reference,
                     tol=1e-8, max_iter=15, divergence=1e4, stagnation=4, line_search=8,
-                    step_limit_factor=10.0, out_of_balance=None) -> NewtonResult:
+                    step_limit_factor=10.0, out_of_balance=None, solver=None) -> NewtonResult:
     """Newton iteration for one increment; see the module docstring.
 
     Parameters
@@ -83,6 +164,10 @@ def solve_increment(evaluate, u_start, free, du_prescribed, *, start_tangent, re
         of the average nodal force); ``tol`` alone is far stricter, and a handful of points that
         switch between the apex and a face of a cone at every iterate can hold the residual just
         above it without any effect on the load the body carries.
+    solver : FreeBlockSolver, optional
+        Kept by the caller over the increments of one analysis (one ordering for all its
+        factorisations, the start tangent's factorisation reused by a retried increment); default
+        a new one for this increment.
     """
     fixed = ~free
     du = np.where(fixed, du_prescribed, 0.0)
@@ -93,8 +178,9 @@ def solve_increment(evaluate, u_start, free, du_prescribed, *, start_tangent, re
     # apex of its cone, K⁻¹ of that small force is a large displacement of a few surface nodes
     # (measured: a first-iterate residual of 0.27-0.38 that step halving could not lower); the
     # corrector iterations remove it instead.
-    rhs = -(K[free][:, fixed] @ du[fixed])
-    du[free] = _solve(K[free][:, free].tocsc(), rhs)
+    solver = solver if solver is not None else FreeBlockSolver(free)
+    rhs = -(K @ du)[free]  # −K_fc Δu_c: du is zero on the free dofs
+    du[free] = solver.solve(K, rhs, start=True)
     if not np.all(np.isfinite(du)):
         return NewtonResult(False, u_start, None, [], 0)
     u = u_start + du
@@ -128,7 +214,7 @@ def solve_increment(evaluate, u_start, free, du_prescribed, *, start_tangent, re
         if it > stagnation and norm > 0.5 * history[-1 - stagnation]:
             return failed(it)
         step = np.zeros_like(u)
-        step[free] = _solve(K[free][:, free].tocsc(), -r[free])
+        step[free] = solver.solve(K, -r[free])
         if not np.all(np.isfinite(step)):
             return failed(it)
         # Trust region: soil at the apex has no stiffness, so a nearly singular tangent can throw

@@ -1,5 +1,6 @@
 """Newton: a factorisation that does not solve the system is reported, not followed; the
-out-of-balance test accepts a residual held above the tolerance only below its limit."""
+out-of-balance test accepts a residual held above the tolerance only below its limit; the
+free-block solver of one pattern equals the plain solve and factorises each matrix once."""
 import numpy as np
 import scipy.sparse as sp
 
@@ -44,3 +45,83 @@ def test_out_of_balance_acceptance():
     assert loose.out_of_balance <= 2.5e-3 and abs(loose.u[1] - 1.0 / 3.0) < 2e-3
     tight = solve_increment(evaluate, start, free, moved, out_of_balance=lambda state: 1e-4, **kw)
     assert not tight.converged  # an out-of-balance above the limit is not accepted
+
+
+def _stiffnesses():
+    """Two tangents of one small P2 mesh (one pattern): elastic, and with a softened region."""
+    from skfem import MeshTri
+
+    from fem.assembly import Discretisation
+    from fem.plane_strain import Elasticity
+
+    disc = Discretisation(MeshTri.init_tensor(np.linspace(0.0, 1.0, 5), np.linspace(0.0, 1.0, 4)))
+    D = Elasticity(young=1e7, poisson=0.3).stiffness()
+    soft = np.broadcast_to(D, disc.weights.shape + (4, 4)).copy()
+    soft[: disc.nelements // 2] *= 0.05
+    soft[: disc.nelements // 2, :, 0, 1] *= 0.3  # an unsymmetric tangent (a non-associated flow)
+    free = ~np.isclose(disc.dof_locations[:, 1], 0.0)
+    return disc.stiffness(D), disc.stiffness(soft), free
+
+
+def test_free_block_solver_matches_the_plain_solve():
+    from fem.newton import FreeBlockSolver
+
+    K1, K2, free = _stiffnesses()
+    rng = np.random.default_rng(3)
+    solver = FreeBlockSolver(free)
+    for K in (K1, K2, K1):
+        rhs = rng.standard_normal(free.sum())
+        x = solver.solve(K, rhs)
+        expected = _solve(K[free][:, free].tocsc(), rhs)
+        np.testing.assert_allclose(x, expected, rtol=1e-10, atol=1e-12 * np.abs(expected).max())
+        np.testing.assert_allclose(K[free][:, free] @ x, rhs, atol=1e-9 * np.abs(rhs).max())
+
+
+def test_free_block_solver_factorises_once_per_matrix(monkeypatch):
+    import fem.newton as newton
+
+    K1, K2, free = _stiffnesses()
+    calls = []
+    splu = newton.spla.splu
+
+    class Counting:
+        def splu(self, *args, **kwargs):
+            calls.append(kwargs.get("permc_spec"))
+            return splu(*args, **kwargs)
+
+    monkeypatch.setattr(newton, "spla", Counting())
+    solver = newton.FreeBlockSolver(free)
+    rhs = np.ones(free.sum())
+    solver.solve(K1, rhs, start=True)  # the ordering (one factorisation), then K1's own
+    assert calls == ["MMD_AT_PLUS_A", "NATURAL"]
+    solver.solve(K2, rhs)
+    solver.solve(K1, 2 * rhs)  # the start tangent again (a retried increment): kept
+    solver.solve(K2, rhs)  # the last matrix: kept
+    assert calls == ["MMD_AT_PLUS_A", "NATURAL", "NATURAL"]
+    solver.solve(K1.copy(), rhs)  # another matrix object is factorised
+    assert len(calls) == 4
+
+
+def test_free_block_solver_follows_a_new_pattern():
+    from fem.newton import FreeBlockSolver
+
+    K1, _, free = _stiffnesses()
+    solver = FreeBlockSolver(free)
+    rhs = np.linspace(1.0, 2.0, free.sum())
+    solver.solve(K1, rhs)
+    # a pattern with one more (tiny) coupling: a new ordering, still the exact solution
+    extra = K1.tolil()
+    i, j = np.flatnonzero(free)[[0, -1]]
+    extra[i, j] = extra[j, i] = 1e-3 * abs(K1[i, i])
+    extra = extra.tocsr()
+    x = solver.solve(extra, rhs)
+    np.testing.assert_allclose(extra[free][:, free] @ x, rhs, atol=1e-9 * np.abs(rhs).max())
+
+
+def test_free_block_solver_reports_a_singular_block():
+    from fem.newton import FreeBlockSolver
+
+    K1, _, free = _stiffnesses()
+    solver = FreeBlockSolver(np.ones(K1.shape[0], dtype=bool))  # nothing fixed: rigid-body modes
+    x = solver.solve(K1, np.linspace(1.0, 2.0, K1.shape[0]))
+    assert np.all(np.isnan(x))
