@@ -10,10 +10,11 @@ servo walls, energy every 100 steps, one thread). Each phase of a step is one co
 :mod:`dem.kernels`; here each is called on its own, ``--repeats`` times on the same state, and
 compared with whole steps of :func:`dem.engine.advance` (the phases inside one compiled loop):
 
-* ``pair loop``: :func:`dem.kernels.pair_forces`, the contact law of every candidate pair (the
-  history is stored in list order, so reading it is part of this phase);
-* ``particle loop``: :func:`dem.kernels.move_particles`, gather, wall contacts, damped leapfrog,
-  and the test whether the Verlet list must be rebuilt;
+* ``pair loop``: :func:`dem.kernels.each_chunk` with :data:`~dem.kernels.PAIRS`, the contact law
+  of every candidate pair (the history is stored in list order, so reading it is part of this
+  phase);
+* ``particle loop``: the same with :data:`~dem.kernels.MOVE`, gather, wall contacts, damped
+  leapfrog, and the test whether the Verlet list must be rebuilt;
 * ``servo``: :func:`dem.kernels.servo_wall_velocity`, every step;
 * ``energy books``: the extra cost of a step with the stored energies evaluated (contact elastic
   energy and the kinetic sums), divided by the energy interval;
@@ -116,21 +117,20 @@ def phases(state, control, repeats: int, meter) -> None:
                 fn()
         return loop
 
-    sums = np.empty((1, kernels.S_SIZE))
+    sums = np.zeros((1, kernels.S_SIZE))
+    stepping = s.stepping()
 
-    def move(do_energy):
-        return lambda: kernels.move_particles(p, v, w.pos, law, s.damping, dt, 0.0, 0.5 * s.skin, do_energy, sums)
+    def task(name, do_energy=False):
+        return lambda: kernels.each_chunk(name, stepping, law, p, v, w, do_energy, sums)
 
     whole = state.copy()
     meter.measure("step", lambda: advance(whole, repeats, control, energy_interval=ENERGY_INTERVAL, threaded=False),
                   repeats)
     meter.measure("dispatch", run(lambda: kernels.wall_areas(w.pos), repeats), repeats)
-    meter.measure("pair loop", run(lambda: kernels.pair_forces(v.pair_i, v.pair_j, p.pos, p.vel, p.angvel, p.radius,
-                                                               v.hist, v.out, law, dt, 1), repeats), repeats)
-    meter.measure("particle loop", run(move(False), repeats), repeats)
-    meter.measure("particle loop with energy", run(move(True), repeats), repeats)
-    meter.measure("contact energy", run(lambda: kernels.contact_elastic_energy(v.pair_i, v.pair_j, p.radius, v.hist,
-                                                                               v.out, law, 1), repeats), repeats)
+    meter.measure("pair loop", run(task(kernels.PAIRS), repeats), repeats)
+    meter.measure("particle loop", run(task(kernels.MOVE), repeats), repeats)
+    meter.measure("particle loop with energy", run(task(kernels.MOVE, True), repeats), repeats)
+    meter.measure("contact energy", run(task(kernels.ENERGY, True), repeats), repeats)
     meter.measure("servo", run(lambda: kernels.servo_wall_velocity(mode, table, coupling, w.pos, w.vel, w.force,
                                                                    w.stiffness, dt), repeats), repeats)
     few = max(2, repeats // 20)

@@ -129,6 +129,16 @@ class DemState:
         return kernels.VerletList(self.ptr, self.pair_i, self.pair_j, self.jptr, self.jlist, self.hist, self.out,
                                   self.pos_built, self.radius_built)
 
+    def stepping(self, *, growth: float = 0.0, energy_interval: int = 0, n_chunks: int = 1) -> kernels.Stepping:
+        """How the kernels step this state: its dt, damping and skin, with the radius growth rate
+        (1/s), the energy interval (0 = no books) and the number of chunks (threads) given."""
+        return kernels.Stepping(float(self.dt), float(self.damping), float(self.skin), float(growth),
+                                int(energy_interval), int(n_chunks))
+
+    def books(self) -> kernels.Books:
+        """The energy books and counters as the kernels take them (views, not copies)."""
+        return kernels.Books(self.energy, self.counters)
+
     def copy(self) -> "DemState":
         """A deep copy (every array copied)."""
         kw = {}
@@ -300,10 +310,10 @@ def advance(state: DemState, n_steps: int, control: WallControl | None = None, *
     if not threaded and previous > 1:
         set_threads(1)
     try:
-        verlet = kernels.advance_kernel(
-            int(n_steps), float(state.dt), float(state.damping), float(state.skin),
-            float(control.radius_growth_rate), state.law, state.particles(), state.walls(), state.verlet(),
-            (mode, table, coupling), state.energy, int(energy_interval), state.counters, set_threads(None))
+        stepping = state.stepping(growth=control.radius_growth_rate, energy_interval=energy_interval,
+                                  n_chunks=set_threads(None))
+        verlet = kernels.advance_kernel(int(n_steps), stepping, state.law, state.particles(), state.walls(),
+                                        state.verlet(), kernels.Control(mode, table, coupling), state.books())
     finally:
         if set_threads(None) != previous:
             set_threads(previous)

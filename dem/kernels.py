@@ -1,10 +1,12 @@
 """Compiled kernels of one time step and of the time-step loop (called through :mod:`dem.engine`).
 
 Plain functions over plain arrays; :mod:`dem.engine` documents the arrays. The arrays travel in
-three named tuples, so that a kernel takes the groups it works on: :class:`Particles` (the
-per-particle arrays), :class:`Walls` (the six walls) and :class:`VerletList` (candidate pairs,
-their CSR and transposed indices, contact history and output, and the positions the list was
-built at). Order within a step (leapfrog, as Yade's NewtonIntegrator):
+named tuples along their seams, so that a kernel takes the groups it works on:
+:class:`Particles` (the per-particle arrays), :class:`Walls` (the six walls), :class:`VerletList`
+(candidate pairs, their CSR and transposed indices, contact history and output, and the
+positions the list was built at), :class:`Stepping` (time step, damping, skin, radius growth,
+energy interval, threads), :class:`Control` (the wall control table) and :class:`Books` (energy
+books and counters). Order within a step (leapfrog, as Yade's NewtonIntegrator):
 
 1. rebuild the Verlet list if some particle moved (plus grew) by half the skin (tested at the end
    of the particle loop of the step before);
@@ -16,12 +18,15 @@ built at). Order within a step (leapfrog, as Yade's NewtonIntegrator):
    mass, inertia when growing);
 4. wall work, servo control of the wall velocities, wall motion (serial, six walls).
 
-Each threaded loop is a ``prange`` over one chunk of items per thread whose body is a single
-call of a serial function over its chunk (``_pair_range``, ``_move_range``, ...). The parfor
-passes then see a tiny body (on a large one they take most of the compile time), the call is
-paid once per chunk, not per item, and the named tuples pass whole into the call: Numba loses
-the writes to arrays that a ``prange`` body itself reads from a named tuple by attribute
-(``tests/test_dem_jit.py``). On one thread the sums run in item order, as a plain loop's.
+Every threaded loop is the one ``prange`` of :func:`each_chunk`: one chunk of items per thread,
+whose body is a single call of a serial function over its chunk (:data:`PAIRS`: the contact law,
+:data:`MOVE`: the particle update, :data:`ENERGY`: the stored elastic energies). The parfor
+passes then see a tiny body, compiled once for all three (on a large body they take most of the
+compile time), the call is paid once per chunk, not per item, and the named tuples pass whole
+into the call: Numba loses the writes to arrays that a ``prange`` body itself reads from a named
+tuple by attribute (``tests/test_dem_jit.py``). Each chunk writes its sums (energies, wall
+forces) to its own row of a table that is then added up in row order, so no sum depends on how
+the threads were scheduled, and on one thread every sum runs in item order, as a plain loop's.
 """
 from __future__ import annotations
 
@@ -43,6 +48,15 @@ Walls = namedtuple("Walls", "pos vel force stiffness prev")
 #: candidate pairs with their indices, contact history and output, and the positions and radii
 #: the list was built at
 VerletList = namedtuple("VerletList", "ptr pair_i pair_j jptr jlist hist out pos_built radius_built")
+#: how the steps run: time step (s), local damping (-), Verlet skin (m), radius growth rate
+#: (1/s, dR/dt / R of the free particles), energy interval (steps, 0 = no books) and the number
+#: of chunks (threads) of the threaded loops
+Stepping = namedtuple("Stepping", "dt damping skin growth energy_interval n_chunks")
+#: wall control: ``mode`` (3,) int64 per axis (STRAIN_RATE, STRESS, VELOCITY), ``table`` (3, 4)
+#: (columns TARGET, RATE, GAIN, VMAX) and ``coupling`` (3, 3) of :meth:`dem.engine.WallControl.arrays`
+Control = namedtuple("Control", "mode table coupling")
+#: the run's books: ``energy`` (E_SIZE,) J and ``counters`` (C_SIZE,) int64
+Books = namedtuple("Books", "energy counters")
 
 # wall-control modes of each axis
 STRAIN_RATE = 0  #: both walls of the axis move at ε̇·L/2 towards the centre (ε̇ > 0 compresses)
@@ -71,7 +85,12 @@ E_INITIAL = 11
 E_STARTED = 12
 E_SIZE = 13
 
-# columns of the per-chunk sums of move_particles
+# tasks of each_chunk
+PAIRS = 0  #: the contact law of every candidate pair
+MOVE = 1  #: gather, walls, damped leapfrog of every particle, and the rebuild test
+ENERGY = 2  #: the stored elastic energy of every candidate pair
+
+# columns of the per-chunk sums of each_chunk; MOVE writes the first 17, PAIRS and ENERGY theirs
 S_WALL_FORCE = 0  #: 6 walls, N
 S_WALL_STIFFNESS = 6  #: 6 walls, N/m
 S_WALL_ENERGY = 12  #: J, elastic energy of the wall springs
@@ -79,7 +98,11 @@ S_DAMPING = 13  #: J, dissipated by local damping
 S_KINETIC_T = 14  #: J
 S_KINETIC_R = 15  #: J
 S_TOO_FAR = 16  #: 1 when a particle of the chunk moved far enough for the Verlet list to be rebuilt
-S_SIZE = 17
+S_SLIP = 17  #: J, dissipated by Coulomb sliding (PAIRS)
+S_PLASTIC = 18  #: J, dissipated by the rolling and twisting caps (PAIRS)
+S_BROKEN = 19  #: J, elastic energy lost by contacts that opened (PAIRS)
+S_ELASTIC = 20  #: J, stored normal, shear, rolling, twisting energy: 4 columns (ENERGY)
+S_SIZE = 24
 
 # counters
 C_STEPS = 0
@@ -88,34 +111,23 @@ C_BLOWN_UP = 2  #: 1 when the loop stopped early on a non-finite position
 C_SIZE = 3
 
 @loop_jit
-def _pair_range(lo, hi, pair_i, pair_j, pos, vel, angvel, radius, hist, out, law, dt):
-    """The contact law over candidate pairs ``lo`` to ``hi - 1``: their (slip, plastic moment,
-    broken) energies, J."""
+def _pair_range(lo, hi, c, particles, verlet, law, dt, sums):
+    """The contact law over candidate pairs ``lo`` to ``hi - 1``; their (slip, plastic moment,
+    broken) energies (J) go to row ``c`` of ``sums``."""
+    pos, vel, angvel, radius = particles.pos, particles.vel, particles.angvel, particles.radius
+    pair_i, pair_j, hist, out = verlet.pair_i, verlet.pair_j, verlet.hist, verlet.out
     slip = 0.0
     plastic = 0.0
     broken = 0.0
     values = law_tuple(law)
     for k in range(lo, hi):
-        a, b, c = sphere_contact(k, pair_i[k], pair_j[k], pos, vel, angvel, radius, hist, out, values, dt)
-        slip += a
-        plastic += b
-        broken += c
-    return slip, plastic, broken
-
-
-def _pair_forces(pair_i, pair_j, pos, vel, angvel, radius, hist, out, law, dt, n_chunks):
-    """Contact law over all candidate pairs in ``n_chunks`` chunks (one per thread) of
-    :func:`_pair_range`; returns the (slip, plastic moment, broken) energies, J."""
-    slip = 0.0
-    plastic = 0.0
-    broken = 0.0
-    for c in prange(n_chunks):
-        lo, hi = chunk(np.int64(c), n_chunks, pair_i.shape[0])
-        a, b, d = _pair_range(lo, hi, pair_i, pair_j, pos, vel, angvel, radius, hist, out, law, dt)
+        a, b, d = sphere_contact(k, pair_i[k], pair_j[k], pos, vel, angvel, radius, hist, out, values, dt)
         slip += a
         plastic += b
         broken += d
-    return slip, plastic, broken
+    sums[c, S_SLIP] = slip
+    sums[c, S_PLASTIC] = plastic
+    sums[c, S_BROKEN] = broken
 
 
 @jit(inline="always")
@@ -270,7 +282,7 @@ def _move_range(lo, hi, c, particles, verlet, wall_pos, law, damping, dt, growth
     their wall sums, damping dissipation and kinetic energies, and whether one of them moved far
     enough for the list to be rebuilt (:func:`dem.neighbours.moved_too_far`, tested here, where
     the particle is at hand, rather than in a pass of its own)."""
-    for q in range(S_SIZE):
+    for q in range(S_WALL_ENERGY + 1):
         sums[c, q] = 0.0
     damp = 0.0
     ke_t = 0.0
@@ -291,34 +303,58 @@ def _move_range(lo, hi, c, particles, verlet, wall_pos, law, damping, dt, growth
     sums[c, S_TOO_FAR] = 1.0 if too_far else 0.0
 
 
-def _move_particles(particles, verlet, wall_pos, law, damping, dt, growth, half_skin, do_energy, sums):
-    """Every particle moved by :func:`_move_particle` (walls at ``wall_pos``), in one chunk per
-    row of ``sums`` (one per thread); row c gets chunk c's sums (columns ``S_*``: wall forces and
-    stiffnesses, wall elastic energy, damping dissipation, kinetic energies, the rebuild flag), to
-    be added up over the rows in row order by :func:`chunk_total`."""
+@loop_jit
+def _chunk_task(task, c, n_chunks, stepping, law, particles, verlet, walls, do_energy, sums):
+    """Chunk ``c`` of ``n_chunks`` of ``task`` (:data:`PAIRS`, :data:`MOVE`, :data:`ENERGY`): its
+    items split as :func:`dem.jit.chunk` does, its sums written to row c of ``sums``."""
+    if task == MOVE:
+        lo, hi = chunk(c, n_chunks, particles.pos.shape[0])
+        _move_range(lo, hi, c, particles, verlet, walls.pos, law, stepping.damping, stepping.dt, stepping.growth,
+                    0.5 * stepping.skin, do_energy, sums)
+        return
+    lo, hi = chunk(c, n_chunks, verlet.pair_i.shape[0])
+    if task == PAIRS:
+        _pair_range(lo, hi, c, particles, verlet, law, stepping.dt, sums)
+    else:
+        e_n, e_s, e_r, e_t = _energy_range(lo, hi, verlet.pair_i, verlet.pair_j, particles.radius, verlet.hist,
+                                           verlet.out, law)
+        sums[c, S_ELASTIC] = e_n
+        sums[c, S_ELASTIC + 1] = e_s
+        sums[c, S_ELASTIC + 2] = e_r
+        sums[c, S_ELASTIC + 3] = e_t
+
+
+def _each_chunk(task, stepping, law, particles, verlet, walls, do_energy, sums):
+    """Run ``task`` over all its items (pairs or particles) in one chunk per row of ``sums`` (one
+    per thread): row c gets chunk c's sums (columns ``S_*``), to be added up over the rows in row
+    order by :func:`chunk_totals`.
+
+    :data:`PAIRS`: the contact law of every candidate pair (``hist`` and ``out`` updated; slip,
+    plastic and broken energies). :data:`MOVE`: every particle moved by :func:`_move_particle`
+    (walls at ``walls.pos``; wall forces and stiffnesses, wall elastic energy, damping
+    dissipation, with ``do_energy`` the kinetic energies, the rebuild flag). :data:`ENERGY`: the
+    stored elastic energies of the particle-particle contacts."""
     n_chunks = sums.shape[0]
     for c in prange(n_chunks):
-        lo, hi = chunk(np.int64(c), n_chunks, particles.pos.shape[0])
-        _move_range(lo, hi, np.int64(c), particles, verlet, wall_pos, law, damping, dt, growth, half_skin, do_energy,
-                    sums)
+        _chunk_task(task, np.int64(c), n_chunks, stepping, law, particles, verlet, walls, do_energy, sums)
 
 
 @jit
-def chunk_total(sums, q):
-    """Column q of the per-chunk ``sums``, added up over the chunks in chunk order."""
-    total = 0.0
-    for c in range(sums.shape[0]):
-        total += sums[c, q]
-    return total
+def chunk_totals(sums, totals):
+    """``totals[q]`` = column q of the per-chunk ``sums`` added up over the chunks in chunk order."""
+    for q in range(sums.shape[1]):
+        total = 0.0
+        for c in range(sums.shape[0]):
+            total += sums[c, q]
+        totals[q] = total
 
 
-# The step kernels are compiled for prange only: a serial run (dem.engine.advance with threaded
+# The threaded loop is compiled for prange only: a serial run (dem.engine.advance with threaded
 # False) sets one thread, hence one chunk, which is the plain loop of _pair_range or _move_range
-# over all items. Below PARALLEL_MIN_PARTICLES a run is serial by
-# default: starting a region on several threads costs more than it saves on a small sample, and
-# far more when the cores are shared with other work.
-pair_forces = pjit(_pair_forces)
-move_particles = pjit(_move_particles)
+# over all items. Below PARALLEL_MIN_PARTICLES a run is serial by default: starting a region on
+# several threads costs more than it saves on a small sample, and far more when the cores are
+# shared with other work.
+each_chunk = pjit(_each_chunk)
 PARALLEL_MIN_PARTICLES = 1000
 
 
@@ -364,14 +400,16 @@ def _energy_range(lo, hi, pair_i, pair_j, radius, hist, out, law):
     return e_n, e_s, e_r, e_t
 
 
-def _contact_elastic_energy(pair_i, pair_j, radius, hist, out, law, n_chunks):
+@jit
+def contact_elastic_energy(pair_i, pair_j, radius, hist, out, law, n_chunks):
     """Stored elastic energy of the particle-particle contacts: normal, shear, rolling, twisting
-    (J), in ``n_chunks`` chunks of pairs (one per thread)."""
+    (J), summed per chunk of pairs and then over the ``n_chunks`` chunks in chunk order (as
+    :data:`ENERGY` of :func:`each_chunk` on that many threads)."""
     e_n = 0.0
     e_s = 0.0
     e_r = 0.0
     e_t = 0.0
-    for c in prange(n_chunks):
+    for c in range(n_chunks):
         lo, hi = chunk(np.int64(c), n_chunks, pair_i.shape[0])
         a, b, d, e = _energy_range(lo, hi, pair_i, pair_j, radius, hist, out, law)
         e_n += a
@@ -381,19 +419,23 @@ def _contact_elastic_energy(pair_i, pair_j, radius, hist, out, law, n_chunks):
     return e_n, e_s, e_r, e_t
 
 
-contact_elastic_energy = pjit(_contact_elastic_energy)
+@jit(inline="always")
+def _areas(wall_pos):
+    """Current areas (m²) of the walls normal to x, y, z, as a tuple."""
+    lx = wall_pos[1] - wall_pos[0]
+    ly = wall_pos[3] - wall_pos[2]
+    lz = wall_pos[5] - wall_pos[4]
+    return ly * lz, lx * lz, lx * ly
 
 
 @jit
 def wall_areas(wall_pos):
     """Current areas (m²) of the walls normal to x, y, z."""
-    lx = wall_pos[1] - wall_pos[0]
-    ly = wall_pos[3] - wall_pos[2]
-    lz = wall_pos[5] - wall_pos[4]
+    a_x, a_y, a_z = _areas(wall_pos)
     areas = np.empty(3)
-    areas[0] = ly * lz
-    areas[1] = lx * lz
-    areas[2] = lx * ly
+    areas[0] = a_x
+    areas[1] = a_y
+    areas[2] = a_z
     return areas
 
 
@@ -407,10 +449,9 @@ def servo_wall_velocity(mode, table, coupling, wall_pos, wall_vel, wall_force, w
     without contacts approaches at ``vmax``. The target of axis a is
     ``target_a + Σ_b coupling[a, b]·σ̄_b`` with σ̄_b the mean stress of the two walls of axis b.
     """
-    areas = wall_areas(wall_pos)
-    mean = np.empty(3)
-    for b in range(3):
-        mean[b] = 0.5 * (wall_force[2 * b] + wall_force[2 * b + 1]) / areas[b]
+    areas = _areas(wall_pos)
+    mean = (0.5 * (wall_force[0] + wall_force[1]) / areas[0], 0.5 * (wall_force[2] + wall_force[3]) / areas[1],
+            0.5 * (wall_force[4] + wall_force[5]) / areas[2])
     for a in range(3):
         if mode[a] == VELOCITY:
             continue
@@ -505,51 +546,50 @@ def _book_energy(energy, dissipated, work, stored, do_energy):
 
 
 @jit
-def advance_kernel(n_steps, dt, damping, skin, growth, law, particles, walls, verlet, control, energy,
-                   energy_interval, counters, n_chunks):
+def advance_kernel(n_steps, stepping, law, particles, walls, verlet, control, books):
     """Run ``n_steps`` time steps in one compiled call; returns the (possibly rebuilt)
-    :class:`VerletList`. ``control`` is ``(mode, table, coupling)`` of
-    :meth:`dem.engine.WallControl.arrays`. The threaded kernels split their work into
-    ``n_chunks`` chunks, one per thread the caller set.
+    :class:`VerletList`. The groups are :class:`Stepping`, the law vector, :class:`Particles`,
+    :class:`Walls`, :class:`VerletList`, :class:`Control` and :class:`Books`; the threaded
+    loops split their work into ``stepping.n_chunks`` chunks, one per thread the caller set.
     See :func:`dem.engine.advance`."""
     n = particles.pos.shape[0]
-    mode, table, coupling = control
+    energy, counters = books
+    energy_interval = stepping.energy_interval
     tracking = energy_interval > 0
-    sums = np.empty((n_chunks, S_SIZE))
+    sums = np.zeros((stepping.n_chunks, S_SIZE))
+    total = np.zeros(S_SIZE)
+    # the tasks as plain int64: a literal would compile each_chunk once per task
+    pairs, move, elastic = np.int64(PAIRS), np.int64(MOVE), np.int64(ENERGY)
     rebuild = verlet.ptr.shape[0] != n + 1 or needs_rebuild(particles.pos, particles.radius, verlet.pos_built,
-                                                            verlet.radius_built, skin)
+                                                            verlet.radius_built, stepping.skin)
     for s in range(n_steps):
         if rebuild:
             if not _finite(particles.pos):
                 counters[C_BLOWN_UP] = 1
                 break
-            verlet = _rebuilt(particles, verlet, skin)
+            verlet = _rebuilt(particles, verlet, stepping.skin)
             counters[C_REBUILDS] += 1
-        slip, plastic, broken = pair_forces(verlet.pair_i, verlet.pair_j, particles.pos, particles.vel,
-                                            particles.angvel, particles.radius, verlet.hist, verlet.out, law, dt,
-                                            n_chunks)
         step = counters[C_STEPS] + 1
         do_energy = tracking and (energy[E_STARTED] == 0.0 or step % energy_interval == 0 or s == n_steps - 1)
-        move_particles(particles, verlet, walls.pos, law, damping, dt, growth, 0.5 * skin, do_energy, sums)
-        rebuild = chunk_total(sums, S_TOO_FAR) > 0.0
+        each_chunk(pairs, stepping, law, particles, verlet, walls, do_energy, sums)
+        each_chunk(move, stepping, law, particles, verlet, walls, do_energy, sums)
+        if do_energy:
+            each_chunk(elastic, stepping, law, particles, verlet, walls, do_energy, sums)
+        chunk_totals(sums, total)
+        rebuild = total[S_TOO_FAR] > 0.0
         for w in range(6):
-            walls.force[w] = chunk_total(sums, S_WALL_FORCE + w)
-            walls.stiffness[w] = chunk_total(sums, S_WALL_STIFFNESS + w)
-        e_wall = chunk_total(sums, S_WALL_ENERGY)
-        damp = chunk_total(sums, S_DAMPING)
-        ke_t = chunk_total(sums, S_KINETIC_T)
-        ke_r = chunk_total(sums, S_KINETIC_R)
+            walls.force[w] = total[S_WALL_FORCE + w]
+            walls.stiffness[w] = total[S_WALL_STIFFNESS + w]
         if tracking:
-            e_n = e_s = e_r = e_t = 0.0
-            if do_energy:
-                e_n, e_s, e_r, e_t = contact_elastic_energy(verlet.pair_i, verlet.pair_j, particles.radius,
-                                                            verlet.hist, verlet.out, law, n_chunks)
-            _book_energy(energy, (slip, plastic, broken, damp), _wall_work(walls),
-                         (ke_t, ke_r, e_n, e_wall, e_s, e_r, e_t), do_energy)
-        servo_wall_velocity(mode, table, coupling, walls.pos, walls.vel, walls.force, walls.stiffness, dt)
+            _book_energy(energy, (total[S_SLIP], total[S_PLASTIC], total[S_BROKEN], total[S_DAMPING]),
+                         _wall_work(walls), (total[S_KINETIC_T], total[S_KINETIC_R], total[S_ELASTIC],
+                                             total[S_WALL_ENERGY], total[S_ELASTIC + 1], total[S_ELASTIC + 2],
+                                             total[S_ELASTIC + 3]), do_energy)
+        servo_wall_velocity(control.mode, control.table, control.coupling, walls.pos, walls.vel, walls.force,
+                            walls.stiffness, stepping.dt)
         for w in range(6):
             walls.prev[0, w] = walls.force[w]
-            walls.prev[1, w] = walls.vel[w] * dt
-            walls.pos[w] += walls.vel[w] * dt
+            walls.prev[1, w] = walls.vel[w] * stepping.dt
+            walls.pos[w] += walls.vel[w] * stepping.dt
         counters[C_STEPS] = step
     return verlet

@@ -185,14 +185,15 @@ def build_verlet(pos, radius, skin, old_ptr, old_j, old_hist):
     lo, width, nc, cell_of, cell_start, cell_list = cell_grid(pos, 2.0 * r_max + skin)
     ptr = np.zeros(n + 1, dtype=np.int64)
     dummy = np.empty(0, dtype=np.int64)
-    _scan_pairs(pos, radius, skin, nc, cell_of, cell_start, cell_list, ptr, dummy, True)
+    # np.bool_: a literal True/False would compile _scan_pairs twice
+    _scan_pairs(pos, radius, skin, nc, cell_of, cell_start, cell_list, ptr, dummy, np.bool_(True))
     for p in range(n):
         ptr[p + 1] += ptr[p]
     m = ptr[n]
     pair_j = np.empty(m, dtype=np.int64)
     pair_i = np.empty(m, dtype=np.int64)
     hist = np.empty((m, HIST_SIZE))
-    _scan_pairs(pos, radius, skin, nc, cell_of, cell_start, cell_list, ptr, pair_j, False)
+    _scan_pairs(pos, radius, skin, nc, cell_of, cell_start, cell_list, ptr, pair_j, np.bool_(False))
     _carry_history(ptr, pair_j, old_ptr, old_j, old_hist, pair_i, hist)
     out = np.zeros((m, OUT_SIZE))
     return ptr, pair_i, pair_j, hist, out

@@ -139,8 +139,7 @@ def test_newton_third_law_with_walls(sample):
     assert np.abs(total).max() < 1e-13 * scale
     # angular momentum: pair torques balance the moments of the pair forces exactly (forces
     # evaluated again at the current positions, where the normals are)
-    kernels.pair_forces(state.pair_i, state.pair_j, state.pos, state.vel, state.angvel, state.radius, state.hist,
-                        state.out, state.law, state.dt, 1)
+    refresh(state)
     i, j = state.pair_i, state.pair_j
     f = state.out[:, :3]
     moment = np.cross(state.pos[i], f) - np.cross(state.pos[j], f) + state.out[:, 3:6] + state.out[:, 6:9]
@@ -154,13 +153,15 @@ def test_one_step_equals_unjitted_kernels(sample):
     fast.angvel[:] = np.random.default_rng(2).normal(scale=1.0, size=fast.vel.shape)
     slow.vel[:] = fast.vel
     slow.angvel[:] = fast.angvel
-    for s, pair, move in ((fast, kernels.pair_forces, kernels.move_particles),
-                          (slow, kernels.pair_forces.py_func, kernels.move_particles.py_func)):
-        e = pair(s.pair_i, s.pair_j, s.pos, s.vel, s.angvel, s.radius, s.hist, s.out, s.law, s.dt, 1)
-        sums = np.empty((1, kernels.S_SIZE))
-        move(s.particles(), s.verlet(), s.wall_pos, s.law, s.damping, s.dt, 0.0, 0.5 * s.skin, True, sums)
-        s.energy[:3] = e
-        s.energy[3:8] = sums[0, kernels.S_WALL_ENERGY:]
+    for s, each_chunk in ((fast, kernels.each_chunk), (slow, kernels.each_chunk.py_func)):
+        sums = np.zeros((1, kernels.S_SIZE))
+        args = (s.stepping(), s.law, s.particles(), s.verlet(), s.walls(), True, sums)
+        each_chunk(kernels.PAIRS, *args)
+        each_chunk(kernels.MOVE, *args)
+        each_chunk(kernels.ENERGY, *args)
+        s.energy[:3] = sums[0, kernels.S_SLIP:kernels.S_BROKEN + 1]
+        s.energy[3:8] = sums[0, kernels.S_WALL_ENERGY:kernels.S_TOO_FAR + 1]
+        s.energy[8:12] = sums[0, kernels.S_ELASTIC:kernels.S_ELASTIC + 4]
         s.wall_force[:] = sums[0, kernels.S_WALL_FORCE:kernels.S_WALL_FORCE + 6]
         s.wall_stiffness[:] = sums[0, kernels.S_WALL_STIFFNESS:kernels.S_WALL_STIFFNESS + 6]
     for name in ("pos", "vel", "angvel", "hist", "out", "force", "torque", "wall_force", "wall_stiffness"):
@@ -176,8 +177,8 @@ def test_compiled_loop_equals_python_loop_over_compiled_kernels(sample):
     advance(fast, 30, control, energy_interval=7)
     mode, table, coupling = control.arrays()
     s = slow
-    kernels.advance_kernel.py_func(30, s.dt, s.damping, s.skin, 0.0, s.law, s.particles(), s.walls(), s.verlet(),
-                                   (mode, table, coupling), s.energy, 7, s.counters, 1)
+    kernels.advance_kernel.py_func(30, s.stepping(energy_interval=7), s.law, s.particles(), s.walls(), s.verlet(),
+                                   kernels.Control(mode, table, coupling), s.books())
     for name in ("pos", "vel", "wall_pos", "wall_vel", "energy"):
         np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), rtol=1e-11, atol=1e-300, err_msg=name)
 
@@ -338,8 +339,10 @@ def test_wall_contacts_equal_brute_force(sample):
     """Every sphere touching a wall, and only those, pushes on it with k_n = Y_w·R (wall search)."""
     s = sample.copy()
     s.wall_pos[:] += np.array([1, -1, 1, -1, 1, -1]) * 0.2e-3  # squeeze: many wall contacts
-    sums = np.empty((1, kernels.S_SIZE))
-    kernels.move_particles(s.particles(), s.verlet(), s.wall_pos, s.law, 0.0, 0.0, 0.0, 0.5 * s.skin, True, sums)
+    sums = np.zeros((1, kernels.S_SIZE))
+    s.damping = 0.0
+    s.dt = 0.0
+    kernels.each_chunk(kernels.MOVE, s.stepping(), s.law, s.particles(), s.verlet(), s.walls(), True, sums)
     forces = sums[0, kernels.S_WALL_FORCE:kernels.S_WALL_FORCE + 6]
     stiffnesses = sums[0, kernels.S_WALL_STIFFNESS:kernels.S_WALL_STIFFNESS + 6]
     energy = sums[0, kernels.S_WALL_ENERGY]
@@ -394,7 +397,8 @@ def test_verlet_skin_changes_the_cost_not_the_dynamics(sample):
 
 def refresh(s):
     """The contact forces of the current positions and velocities, no step."""
-    kernels.pair_forces(s.pair_i, s.pair_j, s.pos, s.vel, s.angvel, s.radius, s.hist, s.out, s.law, s.dt, 1)
+    kernels.each_chunk(kernels.PAIRS, s.stepping(), s.law, s.particles(), s.verlet(), s.walls(), False,
+                       np.zeros((1, kernels.S_SIZE)))
 
 
 def test_switching_the_rolling_form_keeps_every_moment(sample):
