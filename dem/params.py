@@ -110,6 +110,11 @@ class SampleSettings:
     #: Pa, stress at which the radius expansion stops (default p0); the packing is consolidated
     #: there and then to p0, so that samples of one preparation stress share a density at any p0
     preparation_p0: float | None = None
+    #: -, void ratio e = n/(1 − n) of the packing at preparation_p0 (default p0): the friction under
+    #: the servo is lowered from the material's until e reaches it; compaction_friction_deg is then
+    #: unused (None: the radius expansion at compaction_friction_deg sets the density)
+    target_void_ratio: float | None = None
+    void_ratio_tolerance: float = 0.005  #: -, |e − target_void_ratio| accepted
     stress_tolerance: float = 0.005  #: -, relative wall-stress error accepted at the end
     unbalanced_tolerance: float = 1e-3  #: -, unbalanced-force ratio accepted at the end
     damping: float = 0.2  #: -, local non-viscous damping coefficient
@@ -128,6 +133,10 @@ class SampleSettings:
         _require(_finite(self.p0) and self.p0 > 0, "p0", f"must be a positive stress in Pa, got {self.p0!r}")
         _require(self.preparation_p0 is None or (_finite(self.preparation_p0) and self.preparation_p0 > 0),
                  "preparation_p0", f"must be a positive stress in Pa or absent, got {self.preparation_p0!r}")
+        _require(self.target_void_ratio is None or (_finite(self.target_void_ratio) and 0 < self.target_void_ratio < 5),
+                 "target_void_ratio", f"must be a void ratio in (0, 5) or absent, got {self.target_void_ratio!r}")
+        _require(_finite(self.void_ratio_tolerance) and 0 < self.void_ratio_tolerance < 0.5, "void_ratio_tolerance",
+                 f"must be in (0, 0.5), got {self.void_ratio_tolerance!r}")
         _require(_finite(self.stress_tolerance) and 0 < self.stress_tolerance < 1, "stress_tolerance",
                  f"must be in (0, 1), got {self.stress_tolerance!r}")
         _require(_finite(self.unbalanced_tolerance) and 0 < self.unbalanced_tolerance < 1, "unbalanced_tolerance",

@@ -30,10 +30,10 @@ import time as _time
 
 import numpy as np
 
-from .contact import ROLLING_FORM, ROLLING_TOTAL, law_vector
+from .contact import MU, ROLLING_FORM, ROLLING_TOTAL, law_vector
 from .engine import EngineError, WallControl, advance, critical_timestep, make_state
 from .jit import jit
-from .measure import axis_stresses, unbalanced_force_ratio, wall_stresses
+from .measure import axis_stresses, porosity, unbalanced_force_ratio, wall_stresses
 from .neighbours import cell_grid
 from .params import ContactLaw, SampleSettings, SizeDistribution
 
@@ -48,6 +48,31 @@ MAX_MEAN_OVERLAP = 0.01
 _DENSE_COORDINATION = 6.0
 #: inertial number of the consolidation servo's wall speed limit: quasi-static (I ≤ 1e-3)
 CONSOLIDATION_INERTIAL_NUMBER = 1e-3
+#: the void-ratio controller multiplies the compaction friction by this at each settled check
+#: (Yade's triaxial scripts lower it by 5 % per check)
+FRICTION_DECREMENT = 0.95
+#: ... and by this while e is more than NEAR_TOLERANCES void-ratio tolerances above the target
+FAR_DECREMENT = 0.8
+NEAR_TOLERANCES = 4.0
+#: until the first settled check the servo's wall speed limit is this many times the
+#: consolidation's: the packing closes from the gas the expansion may leave (its density is set
+#: later, by the friction; at the consolidation's speed this took 40 000 steps of N = 500)
+FAR_SPEEDUP = 10.0
+#: deg, a compaction friction below this is set to zero (the geometric decrement never reaches it)
+MIN_COMPACTION_FRICTION = 0.05
+#: relative wall-stress error and unbalanced-force ratio under which the controller counts the
+#: packing as settled at its friction and reads its void ratio (looser than the sample's
+#: tolerances: the packing only has to stop compacting, the end is a full consolidation); far
+#: from the target a rougher reading does
+SETTLED_STRESS = 0.02
+SETTLED_UNBALANCED = 1e-2
+FAR_UNBALANCED = 5e-2
+#: overshoots below the target's tolerance the controller undoes before it gives up
+MAX_OVERSHOOTS = 4
+#: the controller stops at the first settled e below target + this × void_ratio_tolerance: typical
+#: steps of e per friction step are a fifth of the tolerance, so it lands near the target, while an
+#: avalanche has the whole tolerance below the target before it overshoots
+STOP_TOLERANCE = 0.5
 
 
 class StiffnessError(EngineError):
@@ -56,6 +81,16 @@ class StiffnessError(EngineError):
 
 class ConsolidationError(EngineError):
     """A sample that did not reach p0 within the step budget."""
+
+
+class VoidRatioError(EngineError):
+    """A ``target_void_ratio`` the preparation cannot reach with this material and size distribution."""
+
+
+def void_ratio(state) -> float:
+    """e = n/(1 − n) of the box (:func:`dem.measure.porosity`)."""
+    n = porosity(state)
+    return n / (1.0 - n)
 
 
 def predicted_overlap(p: float, young: float, *, coordination: float = _DENSE_COORDINATION,
@@ -145,6 +180,97 @@ def consolidate_to(state, p0: float, settings: SampleSettings, *, max_strain_rat
                     "that an imported packing fills its box")
             raise ConsolidationError(f"consolidation to p0 = {p0:g} Pa not reached in {max_steps} steps "
                                      f"(wall stress error {err:.2e}, unbalanced-force ratio {unbalanced:.2e}): {hint}")
+
+
+def compact_to_void_ratio(state, law: ContactLaw, settings: SampleSettings, p: float, *, max_strain_rate: float,
+                          chunk: int, max_steps: int, steps: int = 0, log=None):
+    """Servo compaction at ``p`` (Pa) with a falling friction until the void ratio reaches
+    ``settings.target_void_ratio`` (the porosity-controlled compaction of Yade's triaxial scripts).
+
+    The walls are servo-controlled to p as in :func:`consolidate_to`, starting at the material's
+    friction. At each check where the packing has settled (wall stresses within
+    :data:`SETTLED_STRESS`·p, unbalanced-force ratio below :data:`SETTLED_UNBALANCED`, or
+    :data:`FAR_UNBALANCED` while e is more than :data:`NEAR_TOLERANCES` tolerances above the
+    target) with e above the target, the friction is multiplied by :data:`FRICTION_DECREMENT`
+    (:data:`FAR_DECREMENT` while far): lower friction, denser packing. The first settled e at or
+    below the target ends it. Lowering the friction releases avalanches (at N = 500 a step of the
+    void ratio of up to 0.02, ``dem/README.md``); one that overshoots below the target by more than
+    ``void_ratio_tolerance`` is undone: back to the packing of the check before, and on with friction
+    steps half as large in the logarithm, at most :data:`MAX_OVERSHOOTS` times. The friction is
+    left at the value reached: the caller restores the material's and consolidates.
+
+    Raises :class:`VoidRatioError` when the friction has reached zero and the consolidated packing
+    is still looser than the target (denser than this size distribution packs) or the overshoots
+    are exhausted, and :class:`ConsolidationError` past ``max_steps``. Returns (the state: ``state``
+    or a restored copy of it, steps including ``steps``, a dict with ``controlled_friction_deg``,
+    ``controlled_void_ratio`` and ``controlled_overshoots``).
+    """
+    target, tol = settings.target_void_ratio, settings.void_ratio_tolerance
+    vmax = 0.5 * max_strain_rate * state.box_lengths
+    servo = WallControl.stress(p, gain=0.5, max_velocity=vmax)
+    fast = WallControl.stress(p, gain=0.5, max_velocity=FAR_SPEEDUP * vmax)
+    phi, overshoots, first = law.friction_deg, 0, steps
+    history = []  # (packing, friction) at the settled checks above the target, the last MAX_OVERSHOOTS
+    state.law[MU] = math.tan(math.radians(phi))
+    while True:
+        advance(state, chunk, servo if history or overshoots else fast)
+        steps += chunk
+        err = np.abs(wall_stresses(state) / p - 1.0).max()
+        unbalanced = unbalanced_force_ratio(state)
+        e = void_ratio(state)
+        near = e - target <= NEAR_TOLERANCES * tol
+        if err <= SETTLED_STRESS and unbalanced <= (SETTLED_UNBALANCED if near else FAR_UNBALANCED):
+            if log:
+                log(f"void-ratio control: step {steps - first}, friction {phi:.4g} deg, e = {e:.4f}")
+            if e <= target + STOP_TOLERANCE * tol:
+                if e >= target - tol or not history:  # no history: at the material's friction (check_void_ratio)
+                    return state, steps, {"controlled_friction_deg": phi, "controlled_void_ratio": e,
+                                          "controlled_overshoots": overshoots, "control_steps": steps - first}
+                overshoots += 1
+                if overshoots > MAX_OVERSHOOTS:
+                    raise VoidRatioError(
+                        f"target_void_ratio: {target:g} ± {tol:g} missed {overshoots} times at p = {p:.4g} Pa: "
+                        f"lowering the friction collapses the packing past it (last e = {e:.4f} at "
+                        f"{phi:.3g} deg); widen sample.void_ratio_tolerance")
+                # the packing just before the avalanche was on its edge: go further back each time
+                back = max(0, len(history) - overshoots)
+                (packing, phi), history = history[back], history[:back]
+                state = packing.copy()
+                state.law[MU] = math.tan(math.radians(phi))
+                continue
+            if phi == 0.0:
+                if err <= settings.stress_tolerance and unbalanced <= settings.unbalanced_tolerance:
+                    raise VoidRatioError(
+                        f"target_void_ratio: {target:g} is denser than this preparation packs these sizes: "
+                        f"e = {e:.4f} at p = {p:.4g} Pa with zero friction; give a larger target_void_ratio")
+            else:
+                history = history[-MAX_OVERSHOOTS:] + [(state.copy(), phi)]
+                # smaller friction steps after each overshoot: 0.95, 0.975, 0.987, ...
+                phi *= (FRICTION_DECREMENT if near else FAR_DECREMENT) ** (0.5 ** overshoots)
+                phi = phi if phi >= MIN_COMPACTION_FRICTION else 0.0
+                state.law[MU] = math.tan(math.radians(phi))
+        if steps > max_steps:
+            raise ConsolidationError(f"void-ratio control to target_void_ratio = {target:g} at p = {p:g} Pa not "
+                                     f"reached in {max_steps} steps (e = {e:.4f}, compaction friction "
+                                     f"{phi:.3g} deg, wall stress error {err:.2e}, unbalanced-force ratio "
+                                     f"{unbalanced:.2e})")
+
+
+def check_void_ratio(e: float, law: ContactLaw, settings: SampleSettings, p: float, friction_deg: float) -> float:
+    """``e``, the void ratio of the consolidated packing at ``p``, if it is within
+    ``void_ratio_tolerance`` of ``target_void_ratio``; else :class:`VoidRatioError`, which says
+    whether the target is looser than the material's friction packs (``friction_deg``, the
+    controller's last compaction friction, is the material's) or the controller overshot it."""
+    target, tol = settings.target_void_ratio, settings.void_ratio_tolerance
+    if abs(e - target) <= tol:
+        return e
+    if friction_deg == law.friction_deg and e < target:
+        raise VoidRatioError(
+            f"target_void_ratio: {target:g} is looser than this preparation packs these sizes: e = {e:.4f} at "
+            f"p = {p:.4g} Pa with the material's friction {law.friction_deg:g} deg; give a smaller target_void_ratio")
+    raise VoidRatioError(
+        f"target_void_ratio: e = {e:.4f} at p = {p:.4g} Pa after consolidation, outside {target:g} ± {tol:g} (the "
+        f"friction control stopped at {friction_deg:.3g} deg); widen sample.void_ratio_tolerance")
 
 
 @jit
@@ -291,7 +417,11 @@ def build_sample(law: ContactLaw, sizes: SizeDistribution, settings: SampleSetti
         raise EngineError("sample.damping = 0 with contact.friction_deg = 0 and elastic rolling: nothing dissipates "
                           "kinetic energy, the sample can never become quasi-static; set sample.damping > 0 "
                           "(0.2 as in Yade and PFC)")
-    state, drawn = _loose_cloud(law, sizes, settings)
+    target = settings.target_void_ratio
+    # to a target the expansion starts from the loosest packing (the material's friction); the
+    # controller then only has to densify
+    state, drawn = _loose_cloud(law, sizes, settings, law.friction_deg if target is not None
+                                else settings.compaction_friction_deg)
     steps = _expand_radii(state, p_prep, settings, chunk=chunk, max_steps=max_steps)
     expansion_steps = steps
     if overlap_limit is not None:  # homothety and consolidation keep δ/R at this stress level
@@ -306,28 +436,40 @@ def build_sample(law: ContactLaw, sizes: SizeDistribution, settings: SampleSetti
     state.law = law_vector(law)
     state.dt = min(critical_timestep(state, safety=settings.dt_safety),
                    critical_timestep(state, safety=settings.dt_safety, coordination=12))
+    controlled = {}
+    if target is not None:
+        rate = max_strain_rate or consolidation_strain_rate(2.0 * sizes.r_mean, p_prep, law.density)
+        state, steps, controlled = compact_to_void_ratio(state, law, settings, p_prep, max_strain_rate=rate,
+                                                         chunk=chunk, max_steps=max_steps, steps=steps, log=log)
+        state.law = law_vector(law)
+        if log:
+            log(f"void-ratio control: e = {controlled['controlled_void_ratio']:.4f} at compaction friction "
+                f"{controlled['controlled_friction_deg']:.3g} deg")
     for p in (p_prep, p0) if p_prep != p0 else (p0,):
         rate = max_strain_rate or consolidation_strain_rate(2.0 * sizes.r_mean, p, law.density)
         steps, err, unbalanced = consolidate_to(state, p, settings, max_strain_rate=rate, chunk=chunk,
                                                 max_steps=max_steps, steps=steps)
+        if target is not None and p == p_prep:
+            controlled["prepared_void_ratio"] = check_void_ratio(void_ratio(state), law, settings, p_prep,
+                                                                 controlled["controlled_friction_deg"])
     if overlap_limit is not None:
         check_stiffness(state, p0, law.young, stage="consolidation", limit=overlap_limit)
     state.wall_vel[:] = 0.0
     info = dict(expansion_steps=expansion_steps, consolidation_steps=steps - expansion_steps,
                 homothety=factor, wall_time=_time.perf_counter() - t_start, dt=state.dt,
-                stress_error=err, unbalanced=unbalanced)
+                stress_error=err, unbalanced=unbalanced, **controlled)
     if log:
         log(f"consolidation: {steps - expansion_steps} steps, error {err:.2e}, unbalanced {unbalanced:.2e}")
     return state, info
 
 
-def _loose_cloud(law: ContactLaw, sizes: SizeDistribution, settings: SampleSettings):
+def _loose_cloud(law: ContactLaw, sizes: SizeDistribution, settings: SampleSettings, friction_deg: float):
     """Step 1: the random cloud, radii shrunk so that the dense packing will need expansion, with
-    the reduced compaction friction. Returns the state and the radii drawn (m)."""
+    the compaction friction ``friction_deg``. Returns the state and the radii drawn (m)."""
     shrink = ((1.0 - settings.initial_porosity) / (1.0 - DENSE_POROSITY)) ** (1.0 / 3.0)
     pos, radius, wall_pos = random_cloud(settings.n_particles, sizes, settings.box_aspect,
                                          settings.initial_porosity, settings.seed, shrink=shrink)
-    compaction = law_vector(law, friction_deg=settings.compaction_friction_deg)
+    compaction = law_vector(law, friction_deg=friction_deg)
     state = make_state(pos, radius, wall_pos, compaction, damping=settings.damping, dt=1.0)
     state.dt = critical_timestep(state, safety=settings.dt_safety, coordination=12)
     return state, radius / shrink

@@ -64,6 +64,9 @@ def consolidate(state, contact: ContactLaw, sample: SampleSettings, *, max_steps
     Returns a dict of the steps run and the final errors; raises :class:`ConsolidationError`.
     """
     p0 = sample.p0
+    if sample.target_void_ratio is not None:  # its density is the file's; not ignored silently
+        raise ParameterError("target_void_ratio", "applies to generated samples; an imported packing is "
+                                                  "consolidated at the density it brings")
     check_predicted_stiffness(p0, contact.young)
     state.law = law_vector(contact)
     state.damping = sample.damping

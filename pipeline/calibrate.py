@@ -3,9 +3,11 @@
 Contract. :func:`calibrate` reads the material's ``[lab] cd_curves`` (drained triaxial
 compression, CSV ``eps_a,q,eps_v``, at least two confining stresses) and the ``[calibrate]``
 section (:class:`~pipeline.calibration_search.CalibrateSettings`: prior box, budget, grid), and
-estimates ``young``, ``stiffness_ratio``, ``friction_deg``, ``rolling_beta`` and the sample density
-control ``compaction_friction_deg`` (held to ``target_void_ratio`` when the file gives one). It
-writes into the run directory
+estimates ``young``, ``stiffness_ratio``, ``friction_deg``, ``rolling_beta`` and, unless ``[lab]
+void_ratio`` gives the lab specimens' density, the sample density control
+``compaction_friction_deg``; with it every sample is prepared to that void ratio
+(``[sample] target_void_ratio``, :func:`dem.sample.compact_to_void_ratio`) and the density is no
+parameter of the search. It writes into the run directory
 
 * ``calibrated.toml``: the material file with the calibrated values, complete and runnable;
 * ``calibration_search.nc``: every evaluated parameter set, its misfit per curve and its
@@ -40,7 +42,7 @@ import xarray as xr
 from criteria.invariants import mobilised_friction_angle
 from dem.drivers import PathError
 from dem.params import MERIDIAN_PATHS
-from dem.sample import StiffnessError
+from dem.sample import StiffnessError, VoidRatioError
 from dem.stages import ConsolidationError, path_stage, sample_stage
 from pipeline import calibration_search as cs
 from pipeline.calibration_settings import CalibrateSettings, PARAMETERS, PARAMETER_SECTION
@@ -57,7 +59,7 @@ MIN_YOUNG_OVER_P0 = 1000.0
 #: the CD path of the calibration: the meridian stage's own spec
 CD = dataclasses.replace(MERIDIAN_PATHS["CD"], family="custom")
 #: DEM failures that are a property of the parameter set (recorded, not raised)
-DEM_FAILURES = (PathError, StiffnessError, ConsolidationError)
+DEM_FAILURES = (PathError, StiffnessError, ConsolidationError, VoidRatioError)
 SEARCH_FILE = "calibration_search.nc"
 CALIBRATED_FILE = "calibrated.toml"
 
@@ -113,8 +115,7 @@ def read_lab(config: cfg.RunConfig, settings: CalibrateSettings | None = None) -
                               f"overlaps below 1 % of the radius); raise it to at least "
                               f"{MIN_YOUNG_OVER_P0 * max(p0s):.3g} Pa")
     lab = np.concatenate([cs.lab_features(t) for t in targets])
-    vr = (settings.target_void_ratio, settings.void_ratio_tolerance) if settings.target_void_ratio else None
-    return LabSet(tuple(targets), tuple(raw), cs.Problem(lab, len(targets), vr))
+    return LabSet(tuple(targets), tuple(raw), cs.Problem(lab, len(targets)))
 
 
 def strain_limit(lab: LabSet) -> float:
@@ -133,7 +134,8 @@ def strain_limit(lab: LabSet) -> float:
 def materials_at(config: cfg.RunConfig, params: dict[str, float], p0: float, seed: int, n_particles: int,
                  preparation_p0: float | None = None):
     """(contact, sample) of ``config`` with ``params`` set, consolidated to ``p0`` from ``seed``
-    (its packing expanded at ``preparation_p0``, by default at ``p0``)."""
+    (its packing expanded at ``preparation_p0``, by default at ``p0``, and brought there to
+    ``config.sample.target_void_ratio`` when it is set)."""
     contact_changes = {k: v for k, v in params.items() if PARAMETER_SECTION[k] == "contact"}
     sample_changes = {k: v for k, v in params.items() if PARAMETER_SECTION[k] == "sample"}
     contact = dataclasses.replace(config.contact, **contact_changes)
@@ -261,6 +263,7 @@ class Evaluator:
     preparation_p0: float | None = None  #: Pa, stress every packing is expanded at (None: each curve's p0)
     ran: int = 0  #: tasks run (not found stored) by this evaluator
     failures: list = dataclasses.field(default_factory=list)  #: per evaluated row, why it failed ('' if not)
+    void_ratios: list = dataclasses.field(default_factory=list)  #: per evaluated row, :func:`mean_void_ratio`
 
     def __post_init__(self):
         self.seeds = tuple(self.seeds) or (self.config.sample.seed,)
@@ -305,13 +308,9 @@ class Evaluator:
 
     def features(self, runs: list[xr.Dataset]) -> np.ndarray:
         """(F,) features of one parameter set's paths on one seed; NaN when a path failed."""
-        size = self.lab.problem.lab.size + (self.lab.problem.void_ratio is not None)
         if any(ds.attrs.get("failed") for ds in runs):
-            return np.full(size, np.nan)
-        parts = [cs.curve_features(t, **path_curve(ds)) for t, ds in zip(self.lab.targets, runs)]
-        if self.lab.problem.void_ratio is not None:
-            parts.append([np.mean([float(ds.attrs["sample_void_ratio"]) for ds in runs])])
-        return np.concatenate(parts)
+            return np.full(self.lab.problem.lab.size, np.nan)
+        return np.concatenate([cs.curve_features(t, **path_curve(ds)) for t, ds in zip(self.lab.targets, runs)])
 
     def __call__(self, u: np.ndarray) -> np.ndarray:
         points = [(self.params(x), s) for x in np.atleast_2d(u) for s in self.seeds]
@@ -319,6 +318,7 @@ class Evaluator:
         k = len(self.seeds)
         groups = [runs[i: i + k] for i in range(0, len(runs), k)]
         self.failures += ["; ".join(filter(None, (failure(r) for r in g))) for g in groups]
+        self.void_ratios += [mean_void_ratio(g) for g in groups]
         return np.vstack([np.mean([self.features(r) for r in g], axis=0) for g in groups])
 
     def params(self, u) -> dict[str, float]:
@@ -331,6 +331,26 @@ class Evaluator:
     def _say(self, text: str) -> None:
         if self.log is not None:
             self.log(text)
+
+
+def mean_void_ratio(series: list[list[xr.Dataset]]) -> float:
+    """Mean void ratio after consolidation of the samples of one evaluation (per seed, per curve);
+    NaN when one failed."""
+    values = [float(ds.attrs.get("sample_void_ratio", math.nan)) for runs in series for ds in runs]
+    return float(np.mean(values)) if values else math.nan
+
+
+def prepared_at_lab_void_ratio(config: cfg.RunConfig, settings: CalibrateSettings):
+    """(config, settings) of a calibration: with ``[lab] void_ratio`` every sample is prepared to it
+    (``[sample] target_void_ratio``) and ``compaction_friction_deg``, which it replaces, is fixed;
+    without, both as they are."""
+    e = config.lab.void_ratio
+    if e is None:
+        return config, settings
+    config = config.replace("sample", target_void_ratio=e)
+    if "compaction_friction_deg" not in settings.fixed:
+        settings = dataclasses.replace(settings, fixed=tuple(settings.fixed) + ("compaction_friction_deg",))
+    return config, settings
 
 
 def failure(runs: list[xr.Dataset]) -> str:
@@ -385,7 +405,7 @@ def calibrate(config: cfg.RunConfig, out: Path, *, settings: CalibrateSettings |
     ``out`` is read back, not rerun (unless ``force``); its stored evaluations are reused either way.
     """
     t0 = time.perf_counter()
-    settings = settings or config.calibrate
+    config, settings = prepared_at_lab_void_ratio(config, settings or config.calibrate)
     lab = read_lab(config, settings)
     store = RunStore(Path(out), attrs={"material": config.material.name, "material_file": config.source})
     store.clean_temporaries()
@@ -470,8 +490,7 @@ def _replicate_misfit(problem: cs.Problem, features: np.ndarray) -> float | None
     values = []
     for a in range(len(rows)):
         for b in range(a + 1, len(rows)):
-            other = cs.Problem(rows[b][: problem.lab.size], problem.n_curves, None)
-            values.append(float(other.misfit(rows[a][: problem.lab.size])))
+            values.append(float(cs.Problem(rows[b], problem.n_curves).misfit(rows[a])))
     return float(np.mean(values))
 
 
@@ -525,7 +544,6 @@ def _search_dataset(config, settings, evaluator: Evaluator, found: dict, best_u,
     scales_v = np.array([t.eps_v_scale for t in lab.targets])
     params = np.array([[evaluator.params(x)[n] for n in PARAMETERS] for x in u])
     curves = [_curve_name(t.p0) for t in lab.targets]
-    misfit_terms = curves + (["void_ratio"] if lab.problem.void_ratio is not None else [])
     failed = evaluator.failures + ["; ".join(filter(None, (failure(r) for r in g))) for g in confirm]
     values = {
         "value": params, "unit_point": u, "misfit": cs.misfit(per), "curve_misfit": per,
@@ -539,13 +557,12 @@ def _search_dataset(config, settings, evaluator: Evaluator, found: dict, best_u,
         "calibrated": [post.best[n] for n in box.names], "correlation": post.correlation,
         "prior_low": box.low, "prior_high": box.high,
     }
-    if lab.problem.void_ratio is not None:
-        values["sim_void_ratio"] = features[:, -1]
+    values["sim_void_ratio"] = np.array(evaluator.void_ratios + [mean_void_ratio(g) for g in confirm])
     declared = schema.CALIBRATION_SEARCH
     ds = xr.Dataset(
         {name: (declared[name].dims, value, declared[name].attrs()) for name, value in values.items()},
         coords={"parameter": list(PARAMETERS), "free_parameter": list(box.names),
-                "free_parameter_2": list(box.names), "curve": curves, "term": misfit_terms,
+                "free_parameter_2": list(box.names), "curve": curves, "term": curves,
                 "evaluation": np.arange(len(u))},
     )
     ds.attrs.update({"stage": "calibrate", "temperature": post.temperature,
@@ -554,6 +571,8 @@ def _search_dataset(config, settings, evaluator: Evaluator, found: dict, best_u,
                      "n_particles": evaluator.n_particles, "summaries": json.dumps(summaries),
                      "seeds_per_evaluation": len(groups[0]),
                      "preparation_p0": evaluator.preparation_p0 if evaluator.preparation_p0 is not None else "each p0",
+                     "target_void_ratio": (config.sample.target_void_ratio
+                                           if config.sample.target_void_ratio is not None else "none"),
                      "log_scale": ",".join(n for n in box.names if n in settings.log_scale)})
     return ds
 

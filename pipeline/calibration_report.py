@@ -57,8 +57,10 @@ def _fmt(v, digits=4) -> str:
     return "—" if v is None or not np.isfinite(v) else f"{v:.{digits}g}"
 
 
-def _preparation(value) -> str:
-    return "each curve's own p0" if isinstance(value, str) else f"{float(value) * KPA:g} kPa and consolidated to each p0"
+def _preparation(value, void_ratio="none") -> str:
+    where = "each curve's own p0" if isinstance(value, str) else f"{float(value) * KPA:g} kPa"
+    held = "" if isinstance(void_ratio, str) else f", brought there to the lab's void ratio {float(void_ratio):g}"
+    return where + held + ("" if isinstance(value, str) else " and consolidated to each p0")
 
 
 def write_calibration_report(target: Path, out: Path, result, lab, dataset, config) -> None:
@@ -71,7 +73,7 @@ def write_calibration_report(target: Path, out: Path, result, lab, dataset, conf
              f"{result.evaluations} DEM evaluations of {int(dataset.attrs['n_particles'])} particles, each the mean "
              f"of {int(dataset.attrs['seeds_per_evaluation'])} sample seed(s) "
              f"(CD paths to ε_q = {float(dataset.attrs['strain_limit']):.3g}; packings expanded at "
-             f"{_preparation(dataset.attrs['preparation_p0'])}). "
+             f"{_preparation(dataset.attrs['preparation_p0'], dataset.attrs.get('target_void_ratio', 'none'))}). "
              "Calibrated material: `calibrated.toml`; every evaluation: `calibration_search.nc`.", "",
              f"![lab and calibrated curves]({FIGURE_FILE})", "",
              "## Misfit per curve", "",

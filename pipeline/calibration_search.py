@@ -34,7 +34,7 @@ distance.
 
 The posterior. Residuals of one curve are not independent point noise: a DEM sample's
 seed-to-seed scatter shifts a whole curve. Each curve's q and ε_v count as one observation each,
-n_obs = 2 × curves (+1 with a target void ratio), and the likelihood is
+n_obs = 2 × curves, and the likelihood is
 :math:`\\exp(-n_{obs}\\,m(\\theta)/(2 s^2))` with m the misfit (a mean of squared normalised
 residuals) and s² the misfit two equally good realisations leave between them: the larger of the
 best misfit reached and the replicate misfit (the same parameters on other sample seeds). The
@@ -178,20 +178,13 @@ def lab_features(target: LabTarget) -> np.ndarray:
     return curve_features(target, target.grid, target.q, target.eps_v)
 
 
-def curve_misfits(features, lab, n_curves: int, void_ratio=None) -> np.ndarray:
-    """(..., n_curves) misfit of each curve: mean squared normalised residual of q plus that of ε_v.
-
-    ``void_ratio`` = (simulated, target, tolerance) adds a last column ((e − e_t)/tol)².
-    """
+def curve_misfits(features, lab, n_curves: int) -> np.ndarray:
+    """(..., n_curves) misfit of each curve: mean squared normalised residual of q plus that of ε_v."""
     features = np.asarray(features, float)
     r = features[..., : lab.size] - lab
     g = lab.size // (2 * n_curves)
     r = r.reshape(r.shape[:-1] + (n_curves, 2, g))
-    per = (r ** 2).mean(axis=-1).sum(axis=-1)
-    if void_ratio is not None:
-        sim, target, tol = void_ratio
-        per = np.concatenate([per, (((np.asarray(sim, float) - target) / tol) ** 2)[..., None]], axis=-1)
-    return per
+    return (r ** 2).mean(axis=-1).sum(axis=-1)
 
 
 def misfit(per_curve) -> np.ndarray:
@@ -250,20 +243,14 @@ class Problem:
 
     lab: np.ndarray  #: (2·G·curves,) lab features
     n_curves: int
-    void_ratio: tuple[float, float] | None = None  #: (target, tolerance), or None
 
     @property
     def n_obs(self) -> int:
-        return 2 * self.n_curves + (self.void_ratio is not None)
+        return 2 * self.n_curves
 
     def per_curve(self, features) -> np.ndarray:
-        """Misfits per curve (and of the void ratio) of feature vectors; with a void-ratio target,
-        the void ratio is the last feature column."""
-        features = np.asarray(features, float)
-        vr = None
-        if self.void_ratio is not None:
-            vr = (features[..., -1], *self.void_ratio)
-        return curve_misfits(features[..., : self.lab.size], self.lab, self.n_curves, vr)
+        """Misfits per curve of feature vectors."""
+        return curve_misfits(np.asarray(features, float), self.lab, self.n_curves)
 
     def misfit(self, features) -> np.ndarray:
         return misfit(self.per_curve(features))

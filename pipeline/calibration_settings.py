@@ -35,11 +35,11 @@ class CalibrateSettings:
     stiffness_ratio: tuple[float, float] = (0.05, 0.5)  #: -, α = k_s/k_n
     friction_deg: tuple[float, float] = (10.0, 40.0)  #: deg, inter-particle friction angle
     rolling_beta: tuple[float, float] = (0.0, 1.5)  #: -, rolling stiffness coefficient β_r
-    compaction_friction_deg: tuple[float, float] = (0.0, 25.0)  #: deg, friction during radius expansion
+    #: deg, friction during radius expansion (fixed when [lab] void_ratio is given: the samples are
+    #: then prepared to the lab's void ratio)
+    compaction_friction_deg: tuple[float, float] = (0.0, 25.0)
     log_scale: tuple[str, ...] = ("young",)  #: parameters with a log-uniform prior
     fixed: tuple[str, ...] = ()  #: parameters kept at the material's value
-    target_void_ratio: float | None = None  #: -, void ratio of the lab samples after consolidation
-    void_ratio_tolerance: float = 0.01  #: -, misfit unit of the void ratio
     design_points: int = 16  #: -, quasi-random start (scrambled Sobol)
     iterations: int = 4  #: -, surrogate refinements after the design
     batch: int = 8  #: -, evaluations proposed per refinement
@@ -70,10 +70,6 @@ class CalibrateSettings:
                 raise ValueError(f"{name}: a log-uniform prior needs a positive lower bound, got {getattr(self, name)[0]!r}")
         if len(set(self.fixed)) == len(PARAMETERS):
             raise ValueError("fixed: every parameter is fixed; nothing to calibrate")
-        if self.target_void_ratio is not None and not (0.0 < self.target_void_ratio < 5.0):
-            raise ValueError(f"target_void_ratio: must be a void ratio in (0, 5), got {self.target_void_ratio!r}")
-        if not (self.void_ratio_tolerance > 0):
-            raise ValueError(f"void_ratio_tolerance: must be > 0, got {self.void_ratio_tolerance!r}")
         free = len(PARAMETERS) - len(set(self.fixed))
         if self.design_points < free + 2:
             raise ValueError(f"design_points: {self.design_points} cannot span {free} free parameters; "

@@ -67,6 +67,13 @@ class LabData:
     """Optional laboratory data of the material."""
 
     cd_curves: tuple[LabCurve, ...] = ()  #: drained triaxial compression curves
+    #: -, void ratio of the specimens after consolidation to the lowest curve's p0; ``pipeline
+    #: calibrate`` prepares its samples to it ([sample] target_void_ratio)
+    void_ratio: float | None = None
+
+    def __post_init__(self):
+        if self.void_ratio is not None and not (math.isfinite(self.void_ratio) and 0 < self.void_ratio < 5):
+            raise ValueError(f"void_ratio: must be a void ratio in (0, 5) or absent, got {self.void_ratio!r}")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -1,4 +1,5 @@
 """Sample preparation (dem.sample): the cloud, the homothety, and the consolidated sample's contract."""
+import dataclasses
 import math
 
 import numpy as np
@@ -8,8 +9,8 @@ from dem.contact import MU
 from dem.engine import advance
 from dem.measure import porosity, unbalanced_force_ratio, wall_stresses
 from dem.neighbours import brute_force_pairs
-from dem.params import ContactLaw, SampleSettings, SizeDistribution
-from dem.sample import build_sample, random_cloud, scale_state
+from dem.params import ContactLaw, ParameterError, SampleSettings, SizeDistribution
+from dem.sample import VoidRatioError, build_sample, random_cloud, scale_state, void_ratio
 
 CHENDE = ContactLaw(young=800e6, stiffness_ratio=0.1, friction_deg=22.0, rolling_beta=0.6, density=2650.0)
 SIZES = SizeDistribution(r_min=0.8e-3, r_max=1.2e-3)
@@ -78,3 +79,54 @@ def test_homothety_leaves_stresses_unchanged(built):
     advance(b, 20)
     np.testing.assert_allclose(wall_stresses(b), wall_stresses(a), rtol=1e-9)
     np.testing.assert_allclose(b.pos, 1.7 * a.pos, rtol=1e-9, atol=1e-15)
+
+
+# --- preparation to a target void ratio --------------------------------------------------------
+
+TARGET = SampleSettings(n_particles=200, p0=200e3, seed=5, target_void_ratio=0.9, void_ratio_tolerance=0.01)
+
+
+@pytest.fixture(scope="module")
+def to_target():
+    return build_sample(CHENDE, SIZES, TARGET, chunk=250)
+
+
+def test_a_sample_prepared_to_a_void_ratio_hits_it_at_p0(to_target):
+    """The densest (zero friction, 0.81) and loosest (the material's 22°, 1.03) of these 200 spheres
+    at 200 kPa lie either side of 0.9; the controller lowers the friction until e is within the
+    tolerance at p0, then the sample meets the contract of any other."""
+    state, info = to_target
+    e = void_ratio(state)
+    assert abs(e - TARGET.target_void_ratio) <= TARGET.void_ratio_tolerance
+    assert info["prepared_void_ratio"] == e
+    assert 0.0 < info["controlled_friction_deg"] < CHENDE.friction_deg  # lowered, not by chance at 22°
+    assert np.all(np.abs(wall_stresses(state) / TARGET.p0 - 1) <= TARGET.stress_tolerance)
+    assert unbalanced_force_ratio(state) <= TARGET.unbalanced_tolerance
+    assert state.law[MU] == pytest.approx(math.tan(math.radians(22.0)))  # friction restored
+
+
+def test_a_target_at_the_preparation_stress_then_consolidated_to_p0(to_target):
+    """With preparation_p0 the target is met at that stress: the same packing (same steps up to
+    there) then consolidated to a higher p0 is denser than the target."""
+    state, info = to_target
+    settings = dataclasses.replace(TARGET, p0=400e3, preparation_p0=TARGET.p0)
+    high, high_info = build_sample(CHENDE, SIZES, settings, chunk=250)
+    assert high_info["prepared_void_ratio"] == info["prepared_void_ratio"]
+    assert void_ratio(high) < void_ratio(state)
+    assert np.all(np.abs(wall_stresses(high) / 400e3 - 1) <= settings.stress_tolerance)
+
+
+@pytest.mark.parametrize("target, reason", [(3.0, "looser than this preparation packs"),
+                                            (0.3, "denser than this preparation packs")])
+def test_an_unreachable_target_void_ratio_is_a_one_line_error(target, reason):
+    with pytest.raises(VoidRatioError) as err:
+        build_sample(CHENDE, SIZES, dataclasses.replace(TARGET, target_void_ratio=target), chunk=250)
+    message = str(err.value)
+    assert message.startswith(f"target_void_ratio: {target:g} is {reason}") and "\n" not in message
+
+
+def test_bad_target_void_ratio_names_the_field():
+    for changes, field in (({"target_void_ratio": 0.0}, "target_void_ratio"),
+                           ({"void_ratio_tolerance": 0.0}, "void_ratio_tolerance")):
+        with pytest.raises(ParameterError, match=f"^{field}:"):
+            dataclasses.replace(TARGET, **changes)

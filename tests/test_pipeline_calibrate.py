@@ -162,7 +162,6 @@ def test_search_recovers_the_parameters_of_an_analytic_model():
     ({"design_points": 3}, "design_points"),
     ({"batch": 0}, "batch"),
     ({"fixed": PARAMETERS}, "fixed"),
-    ({"target_void_ratio": -0.5}, "target_void_ratio"),
     ({"seeds": 0}, "seeds"),
     ({"noise_groups": -1}, "noise_groups"),
     ({"preparation": "each"}, "preparation"),
@@ -211,6 +210,16 @@ def test_bad_lab_input_is_one_line_naming_the_field(tmp_path, case, expected):
         cal.read_lab(config)
     message = str(err.value)
     assert expected in message and "\n" not in message and message.startswith(config.source)
+
+
+def test_a_bad_lab_void_ratio_is_one_line_naming_it(tmp_path):
+    eps = np.linspace(0, 0.08, 30)
+    _write_csv(tmp_path / "a.csv", *_curve(eps))
+    config = _lab_config(tmp_path, [(100e3, "a.csv"), (300e3, "a.csv")])
+    text = Path(config.source).read_text().replace("[lab]\n", "[lab]\nvoid_ratio = -0.8\n")
+    with pytest.raises(cfg.ConfigError) as err:
+        cfg.loads(text, source="m.toml")
+    assert str(err.value) == "m.toml: [lab] void_ratio: must be a void ratio in (0, 5) or absent, got -0.8"
 
 
 def test_the_cli_refuses_bad_lab_input_with_one_line_and_status_2(tmp_path, capsys):
@@ -397,46 +406,62 @@ def test_a_packing_expanded_at_a_lower_stress_is_consolidated_to_its_p0():
         dataclasses.replace(at_100, preparation_p0=-1.0)
 
 
-#: one free parameter, three designed sets, a void-ratio target: the small calibration below
-SMALL = dataclasses.replace(SETTINGS, fixed=("young", "stiffness_ratio", "friction_deg", "rolling_beta"),
-                            design_points=3, iterations=0, noise_groups=0, target_void_ratio=0.75,
-                            void_ratio_tolerance=0.02)
+#: one free parameter, three designed sets: the small calibration below, its samples prepared to the
+#: lab's void ratio (the loosest and densest packings of 150 spheres at 100–300 kPa and 20–35° lie
+#: near 1.06–1.15 and 0.81–0.87)
+SMALL = dataclasses.replace(SETTINGS, fixed=("young", "stiffness_ratio", "rolling_beta", "compaction_friction_deg"),
+                            friction_deg=(20.0, 35.0), design_points=3, iterations=0, noise_groups=0)
+SMALL_VOID_RATIO = 0.95
 
 
 @pytest.fixture(scope="module")
 def small_calibration(round_trip):
-    """The round trip's lab curves calibrated with :data:`SMALL` (from its own material file) on local workers."""
+    """The round trip's lab curves, with [lab] void_ratio, calibrated with :data:`SMALL` (from its
+    own material file) on local workers."""
     config, folder, _ = round_trip
     path = folder / "small.toml"
-    path.write_text(cfg.dump(dataclasses.replace(config, calibrate=SMALL)))
+    small = dataclasses.replace(config, calibrate=SMALL, lab=dataclasses.replace(config.lab, void_ratio=SMALL_VOID_RATIO))
+    path.write_text(cfg.dump(small.replace("sample", void_ratio_tolerance=0.02)))
     small = cfg.load(str(path))
     return small, cal.calibrate(small, folder / "small_run", workers=2), folder / "small_run"
 
 
 @pytest.mark.slow
-def test_a_target_void_ratio_enters_the_misfit_in_units_of_its_tolerance(small_calibration):
-    """With [calibrate] target_void_ratio the misfit gains a term ((e - e_t)/tol)², e the mean void
-    ratio of the evaluation's samples (stored with each path)."""
+def test_with_a_lab_void_ratio_every_sample_is_prepared_to_it(small_calibration):
+    """[lab] void_ratio: every evaluation's samples (each curve its own, preparation per_p0) are
+    prepared to it within the sample's tolerance, the compaction friction is no parameter, the
+    misfit has the curves' terms only, and calibrated.toml prepares its samples alike."""
     config, result, out = small_calibration
-    lab = cal.read_lab(config)
-    evaluator = cal.Evaluator(config, cal.RunStore(out), lab, cs.ParameterBox.from_settings(SMALL),
+    held, settings = cal.prepared_at_lab_void_ratio(config, config.calibrate)
+    assert held.sample.target_void_ratio == SMALL_VOID_RATIO
+    # the density control it replaces leaves the search, whatever [calibrate] fixed
+    assert cal.prepared_at_lab_void_ratio(config, CalibrateSettings())[1].fixed == ("compaction_friction_deg",)
+    without = dataclasses.replace(config, lab=dataclasses.replace(config.lab, void_ratio=None))
+    assert cal.prepared_at_lab_void_ratio(without, SETTINGS) == (without, SETTINGS)
+    lab = cal.read_lab(held, settings)
+    evaluator = cal.Evaluator(held, cal.RunStore(out), lab, cs.ParameterBox.from_settings(settings),
                               cal.strain_limit(lab), N)
     with xr.open_dataset(out / cal.SEARCH_FILE) as ds:
-        assert schema.check_dataset(ds, "calibration_search") == []  # sim_void_ratio declared too
-        assert list(ds["term"].values) == ["CD-100kPa", "CD-300kPa", "void_ratio"]
-        e = ds["sim_void_ratio"].values
-        assert np.allclose(ds["curve_misfit"].values[:, 2], ((e - 0.75) / 0.02) ** 2, rtol=1e-12, equal_nan=True)
+        assert schema.check_dataset(ds, "calibration_search") == []
+        assert list(ds["term"].values) == ["CD-100kPa", "CD-300kPa"]
+        assert list(ds["free_parameter"].values) == ["friction_deg"]
+        assert ds.attrs["target_void_ratio"] == SMALL_VOID_RATIO
+        prepared = 0
         for k in range(ds.sizes["evaluation"]):
-            if ds["failed"].values[k]:  # a set too soft for its stress: no sample, no void ratio
-                assert np.isnan(e[k]) and np.isnan(ds["misfit"].values[k])
+            if ds["failed"].values[k]:
                 continue
             seed, params = int(ds["sample_seed"][k]), dict(zip(ds["parameter"].values, ds["value"].values[k]))
             void = []
             for p0 in (100e3, 300e3):
                 with xr.open_dataset(out / evaluator.key(params, p0, seed)[0]) as path:
                     void.append(float(path.attrs["sample_void_ratio"]))
-            assert e[k] == pytest.approx(np.mean(void), rel=1e-12)
-    assert len(result.curve_misfit) == 3 and cfg.load(str(out / cal.CALIBRATED_FILE))
+            assert np.all(np.abs(np.array(void) - SMALL_VOID_RATIO) <= 0.02), void
+            assert ds["sim_void_ratio"].values[k] == pytest.approx(np.mean(void), rel=1e-12)
+            prepared += 1
+        assert prepared >= 3
+    assert len(result.curve_misfit) == 2
+    calibrated = cfg.load(str(out / cal.CALIBRATED_FILE))
+    assert calibrated.sample.target_void_ratio == SMALL_VOID_RATIO and calibrated.lab.void_ratio == SMALL_VOID_RATIO
 
 
 @pytest.mark.slow

@@ -33,13 +33,13 @@ def test_the_table_is_a_graph_in_dependency_order():
 CHANGES = {
     "contact": [{"young": 9e8}],
     "sizes": [{"r_max": lambda s: 1.1 * s.r_max}],
-    "sample": [{"p0": 2.5e5}, {"seed": 7}],
+    "sample": [{"p0": 2.5e5}, {"seed": 7}, {"target_void_ratio": 0.8}],
     "loading": [{"damping": 0.3}],
     "paths": [{"meridian": ("CD",)}, {"deviatoric_b": (0.0, 0.5)}, {"calibration_p0": (2e5,)}],
     "replicates": [{"seeds": 2}],
     "fit": [{"criteria": ("MC", "DP")}],
     "fem": [{"width": lambda s: 1.5 * s.width}],
-    "lab": [{"cd_curves": (cfg.LabCurve(p0=1e5, file="no-such.csv"),)}],
+    "lab": [{"cd_curves": (cfg.LabCurve(p0=1e5, file="no-such.csv"),)}, {"void_ratio": 0.8}],
     "calibrate": [{"batch": 4}],
 }
 
