@@ -3,11 +3,13 @@
 Lab curves: drained CD at 100 and 300 kPa made by the tool with contact parameters other than
 Chende's, the mean curve of ``--lab-seeds`` samples on other sample seeds than the calibration's
 (11, 12, …; a laboratory specimen has no sample-to-sample scatter of a 1000-sphere packing, the
-mean of several comes closer), one packing per seed expanded at 100 kPa and consolidated to each
-p0; the lab's void ratio (their mean, three digits) is the calibration's target. The
-calibration then runs at N = 1000 on ``--seeds`` seeds per evaluation (1, 2, …), all five
-parameters free, and must reproduce them: peak q/p within 2 %, E50 within 10 %, ε_v at the peak
-within 0.3 % absolute, the peak friction angle within 1°, in 20 minutes or less on this machine.
+mean of several comes closer), one packing per seed prepared at 100 kPa to the void ratio
+``--void-ratio`` (``[sample] target_void_ratio``, as a lab prepares its specimens to a density)
+and consolidated to each p0; the file's ``[lab] void_ratio`` says so. The calibration then runs
+at N = 1000 on ``--seeds`` seeds per evaluation (1, 2, …), its samples prepared to that void ratio
+too, the four contact parameters free, and must reproduce them: peak q/p within 2 %, E50 within
+10 %, ε_v at the peak within 0.3 % absolute, the peak friction angle within 1°, in 20 minutes or
+less on this machine.
 Printed and written to JSON beside: the recovered parameters against the true ones with their
 posterior spread, the wall time, the CPU time and the machine load, the calibrated set on other
 seeds (the noise check), and the true parameters' own reproduction on the calibration's seeds
@@ -97,6 +99,9 @@ def main(argv=None) -> int:
     ap.add_argument("--lab-seeds", type=int, default=8, help="sample seeds averaged into the lab curves")
     ap.add_argument("--batch", type=int, default=6, help="evaluations per refinement")
     ap.add_argument("--design", type=int, default=16, help="designed evaluations (scrambled Sobol)")
+    ap.add_argument("--void-ratio", type=float, default=0.87, help="void ratio of the lab specimens at 100 kPa "
+                    "(default: the mean of the lab samples the default preparation made at the true compaction "
+                    "friction of 3°)")
     args = ap.parse_args(argv)
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="calibrate_roundtrip_"))
     for scratch in ("run", "truth") if not args.reuse else ():  # a timed calibration reuses nothing
@@ -105,25 +110,30 @@ def main(argv=None) -> int:
     if args.smoke:
         n, limit, seeds, lab_seeds = 100, 0.03, 2, 2
         settings = CalibrateSettings(fixed=("young", "stiffness_ratio", "compaction_friction_deg"),
-                                     design_points=4, iterations=0, batch=1, noise_groups=1, grid_points=6,
-                                     seeds=seeds)
+                                     friction_deg=(20.0, 35.0), design_points=4, iterations=0, batch=1,
+                                     noise_groups=1, grid_points=6, seeds=seeds)
+        void_ratio, tolerance = 1.0, 0.05  # 100 spheres pack no denser than e = 0.95
     else:
         n, limit, seeds, lab_seeds = 1000, 0.08, args.seeds, args.lab_seeds
         settings = CalibrateSettings(design_points=args.design, iterations=2, batch=args.batch, noise_groups=1, grid_points=24,
                                      seeds=seeds)
-    base = base_material(n, limit)
+        void_ratio, tolerance = args.void_ratio, 0.005
+    base = base_material(n, limit).replace("sample", target_void_ratio=void_ratio, void_ratio_tolerance=tolerance)
     preparation = min(P0)
     t0 = time.perf_counter()
     csvs, lab_void_ratio = cal.simulate_lab_curves(base, TRUE, P0, work, seeds=range(LAB_SEED, LAB_SEED + lab_seeds),
                                                    n_particles=n, limit=limit, workers=args.workers,
                                                    preparation_p0=preparation)
     lab_seconds = time.perf_counter() - t0
-    settings = dataclasses.replace(settings, target_void_ratio=round(lab_void_ratio, 3))
     if args.smoke:  # the fixed parameters are the truth's: the smoke run calibrates friction and rolling only
         base = base.replace("contact", **{k: TRUE[k] for k in ("young", "stiffness_ratio")})
-        base = base.replace("sample", compaction_friction_deg=TRUE["compaction_friction_deg"])
-    lab = cfg.LabData(cd_curves=tuple(cfg.LabCurve(p0=p0, file=c.name) for p0, c in zip(P0, csvs)))
+    # unused with the void ratio held, but the truth's, so that no table shows another value
+    base = base.replace("sample", compaction_friction_deg=TRUE["compaction_friction_deg"])
+    lab = cfg.LabData(cd_curves=tuple(cfg.LabCurve(p0=p0, file=c.name) for p0, c in zip(P0, csvs)),
+                      void_ratio=void_ratio)
     material = work / "synthetic.toml"
+    # the material file as a user has it: the lab's void ratio in [lab], the sample's own preparation
+    base = base.replace("sample", target_void_ratio=None)
     material.write_text(cfg.dump(dataclasses.replace(base, lab=lab)))
     config = cfg.load(str(material))
     load_before = os.getloadavg()
@@ -133,10 +143,11 @@ def main(argv=None) -> int:
     seconds, cpu = time.perf_counter() - t1, cpu_seconds() - cpu0
     load_after = os.getloadavg()
     # the truth on the calibration's seeds: the reproduction seed-to-seed scatter alone allows
-    lab_set = cal.read_lab(config, settings)
-    box = cs.ParameterBox.from_settings(settings)
+    held, held_settings = cal.prepared_at_lab_void_ratio(config, settings)
+    lab_set = cal.read_lab(held, held_settings)
+    box = cs.ParameterBox.from_settings(held_settings)
     calibration_seeds = tuple(config.sample.seed + k for k in range(seeds))
-    evaluator = cal.Evaluator(config, cal.RunStore(work / "truth"), lab_set, box, cal.strain_limit(lab_set), n,
+    evaluator = cal.Evaluator(held, cal.RunStore(work / "truth"), lab_set, box, cal.strain_limit(lab_set), n,
                               workers=args.workers, seeds=calibration_seeds, preparation_p0=preparation)
     truth_runs = evaluator.paths([(TRUE, s) for s in calibration_seeds])
     truth_features = np.mean([evaluator.features(r) for r in truth_runs], axis=0)
@@ -147,7 +158,8 @@ def main(argv=None) -> int:
     record = {
         "benchmark": "calibrate_roundtrip", "smoke": args.smoke, "commit": git_commit(), "machine": machine(), "n_particles": n, "p0": list(P0),
         "lab_seeds": list(range(LAB_SEED, LAB_SEED + lab_seeds)), "calibration_seeds": list(calibration_seeds),
-        "lab_void_ratio": lab_void_ratio, "preparation_p0": preparation, "strain_limit_lab": limit,
+        "lab_void_ratio": lab_void_ratio, "target_void_ratio": void_ratio, "void_ratio_tolerance": tolerance,
+        "preparation_p0": preparation, "strain_limit_lab": limit,
         "inertial_number": base.loading.inertial_number, "settings": dataclasses.asdict(settings),
         "true": TRUE, "calibrated": result.params,
         "posterior": {k: {"mean": post.mean[k], "std": post.std[k], "q05": post.q05[k], "q95": post.q95[k]}

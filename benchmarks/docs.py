@@ -404,7 +404,12 @@ def calibrate_roundtrip(results: Path, name: str = "calibrate_roundtrip.json") -
         timing = (f"{d['evaluations']} evaluations in **{d['seconds'] / 60:.1f} min** (goal ≤ {d['goal_minutes']:g} "
                   f"min: {'met' if d['time_met'] else '**not met**'}; load average {load[0]:.1f} before, "
                   f"{load[1]:.1f} after, {d['machine']['cpus']} cores, {d['workers'] or 'all'} workers{cpu}). ")
-    if "lab_seeds" in d:
+    if d.get("target_void_ratio") is not None:
+        seeds = (f"lab: the mean of seeds {d['lab_seeds'][0]}–{d['lab_seeds'][-1]}; calibration: the mean of seeds "
+                 f"{d['calibration_seeds'][0]}–{d['calibration_seeds'][-1]} per evaluation; every packing prepared at "
+                 f"{d['preparation_p0'] * 1e-3:g} kPa to the lab's void ratio {d['target_void_ratio']:g} "
+                 f"± {d['void_ratio_tolerance']:g}")
+    elif "lab_seeds" in d:
         seeds = (f"lab: the mean of seeds {d['lab_seeds'][0]}–{d['lab_seeds'][-1]}, void ratio {d['lab_void_ratio']:.3f} "
                  f"(the target); calibration: the mean of seeds {d['calibration_seeds'][0]}–{d['calibration_seeds'][-1]} "
                  f"per evaluation, packings expanded at {d['preparation_p0'] * 1e-3:g} kPa")
@@ -442,6 +447,40 @@ def calibrate_scatter(results: Path) -> str:
             f"{cpu['sample']:.1f} s, per CD path {cpu['path']:.1f} s ({d['seconds'] / 60:.1f} min for "
             f"{3 * len(d['seeds'])} of them on 2 workers at load {d['load_average_before'][0]:.1f}).\n\n"
             + _table(head, rows))
+
+
+def calibrate_preparation(results: Path) -> str:
+    d = _load(results, "calibrate_preparation.json")
+    by = {}
+    for row in d["density"]:
+        by.setdefault((row["n_particles"], row["compaction_friction_deg"]), []).append(row)
+    density = [[str(n), f"{f:g}", ", ".join(f"{r['void_ratio']:.3f}" for r in rows),
+                ", ".join(str(r["expansion_steps"]) for r in rows), f"{sum(r['cpu'] for r in rows) / len(rows):.1f}"]
+               for (n, f), rows in sorted(by.items())]
+    rows = []
+    for prep, label in (("default", f"compaction friction {d['true']['compaction_friction_deg']:g}°"),
+                        ("target", f"to e = {d['target_void_ratio']:g} ± {d['void_ratio_tolerance']:g}")):
+        for level, st in d["preparations"][prep].items():
+            cells = [label, level, f"{st['void_ratio']['mean']:.3f} ± {st['void_ratio']['std']:.3f}"]
+            for key, (_, scale, _, relative) in CALIBRATION_QUANTITIES.items():
+                x = st[key]
+                spread = f"{100 * x['std'] / abs(x['mean']):.1f} %" if relative else f"{scale * x['std']:.2f}"
+                r2 = "—" if x["r2_void_ratio"] is None else f"{x['r2_void_ratio']:.2f}"
+                cells.append(f"{scale * x['mean']:.3g} ± {spread} ({r2})")
+            cells += [f"{st['pairwise_misfit']:.3g}", f"{d['cpu_seconds'][prep]['sample']:.1f}"]
+            rows.append(cells)
+    head = ["preparation at 100 kPa", "p0", "void ratio"] + [f"{v[0]} (R² on e)" for v in CALIBRATION_QUANTITIES.values()] \
+        + ["misfit between two seeds", "CPU s per sample"]
+    load = d["load_average_before"][0]
+    return (f"The default preparation at p0 = {d['preparation_p0'] * 1e-3:g} kPa, the round trip's true contact "
+            f"parameters: void ratio at p0 per seed ({', '.join(map(str, sorted({r['seed'] for r in d['density']})))}) "
+            f"and the radius expansion's steps.\n\n"
+            + _table(["N", "compaction friction, °", "void ratio at p0", "expansion steps", "CPU s per sample"], density)
+            + f"\nN = {d['n_particles']}, seeds {d['seeds'][0]}–{d['seeds'][-1]}, CD at I = {d['inertial_number']:g}, "
+            f"every packing prepared at {d['preparation_p0'] * 1e-3:g} kPa and consolidated to each p0; mean ± "
+            f"seed-to-seed standard deviation (relative for q/p and E50), in brackets the share of the variance a "
+            f"straight line in the void ratio explains; {d['seconds'] / 60:.1f} min for all at load {load:.1f} "
+            f"(2 cores, 2 workers).\n\n" + _table(head, rows))
 
 
 def calibrate_vs_grainlearning(results: Path) -> str:
@@ -514,7 +553,7 @@ TABLES = {
     "fem_criteria_footing": fem_criteria_footing, "fem_domain": fem_domain, "hard_cases": hard_cases,
     "calibrate_roundtrip": calibrate_roundtrip, "calibrate_vs_grainlearning": calibrate_vs_grainlearning,
     "failure_estimator": failure_estimator, "fine_preset_cost": fine_preset_cost,
-    "calibrate_scatter": calibrate_scatter,
+    "calibrate_scatter": calibrate_scatter, "calibrate_preparation": calibrate_preparation,
     "calibrate_roundtrip_one_seed": lambda results: calibrate_roundtrip(results, "calibrate_roundtrip_one_seed.json"),
 }
 

@@ -15,7 +15,12 @@ sample (on one machine and thread count; see :mod:`dem.kernels` on reductions).
    ``preparation_p0``, where the density of a series of samples is set alike). The packing
    is then scaled uniformly (positions, radii, walls, contact history) back to the specified
    radii: with k_n ∝ R this homothety leaves every stress unchanged.
-3. Friction restored; all three wall pairs servo-controlled to p0 until both tolerances hold
+3. With ``target_void_ratio``: the expansion of step 2 runs at the material's friction, and the
+   packing is then servo-compacted at ``preparation_p0`` (default p0) with a falling friction
+   until its void ratio reaches the target (:func:`compact_to_void_ratio`); the void ratio after
+   the consolidation at that stress is within ``void_ratio_tolerance`` of the target, or a
+   :class:`VoidRatioError` says why not (a target looser or denser than these grains pack).
+4. Friction restored; all three wall pairs servo-controlled to p0 until both tolerances hold
    (first to ``preparation_p0`` when it is given, then from there to p0).
 
 The contact stiffness must suit the stress: the mean overlap over radius is checked against
@@ -25,6 +30,7 @@ high p0 stops with a :class:`StiffnessError` that names the overlap and the Y th
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time as _time
 
@@ -67,6 +73,9 @@ MIN_COMPACTION_FRICTION = 0.05
 SETTLED_STRESS = 0.02
 SETTLED_UNBALANCED = 1e-2
 FAR_UNBALANCED = 5e-2
+#: the last packing consolidated at its preparation stress, by everything that made it: samples
+#: of one preparation at several p0 (a calibration's series, one worker) build it once
+_PREPARED: dict = {}
 #: overshoots below the target's tolerance the controller undoes before it gives up
 MAX_OVERSHOOTS = 4
 #: the controller stops at the first settled e below target + this × void_ratio_tolerance: typical
@@ -417,6 +426,36 @@ def build_sample(law: ContactLaw, sizes: SizeDistribution, settings: SampleSetti
         raise EngineError("sample.damping = 0 with contact.friction_deg = 0 and elastic rolling: nothing dissipates "
                           "kinetic energy, the sample can never become quasi-static; set sample.damping > 0 "
                           "(0.2 as in Yade and PFC)")
+    if settings.preparation_p0 is None:
+        prepared = _prepare(law, sizes, settings, p_prep, chunk, max_steps, max_strain_rate, overlap_limit, log)
+    else:  # the samples of one preparation at several p0 share the packing up to here
+        key = (law, sizes, dataclasses.replace(settings, p0=p_prep), chunk, max_steps, max_strain_rate, overlap_limit)
+        if key not in _PREPARED:
+            _PREPARED.clear()
+            _PREPARED[key] = _prepare(law, sizes, settings, p_prep, chunk, max_steps, max_strain_rate, overlap_limit,
+                                      log)
+        state, *rest, controlled = _PREPARED[key]
+        prepared = (state.copy(), *rest, dict(controlled))
+    state, expansion_steps, factor, steps, err, unbalanced, controlled = prepared
+    if p0 != p_prep:
+        rate = max_strain_rate or consolidation_strain_rate(2.0 * sizes.r_mean, p0, law.density)
+        steps, err, unbalanced = consolidate_to(state, p0, settings, max_strain_rate=rate, chunk=chunk,
+                                                max_steps=max_steps, steps=steps)
+    if overlap_limit is not None:
+        check_stiffness(state, p0, law.young, stage="consolidation", limit=overlap_limit)
+    state.wall_vel[:] = 0.0
+    info = dict(expansion_steps=expansion_steps, consolidation_steps=steps - expansion_steps,
+                homothety=factor, wall_time=_time.perf_counter() - t_start, dt=state.dt,
+                stress_error=err, unbalanced=unbalanced, **controlled)
+    if log:
+        log(f"consolidation: {steps - expansion_steps} steps, error {err:.2e}, unbalanced {unbalanced:.2e}")
+    return state, info
+
+
+def _prepare(law, sizes, settings, p_prep, chunk, max_steps, max_strain_rate, overlap_limit, log):
+    """Steps 1–4 of the module docstring up to the consolidation at the preparation stress
+    ``p_prep``; returns (state, expansion steps, homothety factor, steps, stress error,
+    unbalanced-force ratio, the controller's info)."""
     target = settings.target_void_ratio
     # to a target the expansion starts from the loosest packing (the material's friction); the
     # controller then only has to densify
@@ -432,7 +471,7 @@ def build_sample(law: ContactLaw, sizes: SizeDistribution, settings: SampleSetti
     if log:
         log(f"expansion: {steps} steps, homothety x{factor:.4f}")
 
-    # 3. friction restored, isotropic servo consolidation
+    # 4. friction restored, isotropic servo consolidation
     state.law = law_vector(law)
     state.dt = min(critical_timestep(state, safety=settings.dt_safety),
                    critical_timestep(state, safety=settings.dt_safety, coordination=12))
@@ -445,22 +484,13 @@ def build_sample(law: ContactLaw, sizes: SizeDistribution, settings: SampleSetti
         if log:
             log(f"void-ratio control: e = {controlled['controlled_void_ratio']:.4f} at compaction friction "
                 f"{controlled['controlled_friction_deg']:.3g} deg")
-    for p in (p_prep, p0) if p_prep != p0 else (p0,):
-        rate = max_strain_rate or consolidation_strain_rate(2.0 * sizes.r_mean, p, law.density)
-        steps, err, unbalanced = consolidate_to(state, p, settings, max_strain_rate=rate, chunk=chunk,
-                                                max_steps=max_steps, steps=steps)
-        if target is not None and p == p_prep:
-            controlled["prepared_void_ratio"] = check_void_ratio(void_ratio(state), law, settings, p_prep,
-                                                                 controlled["controlled_friction_deg"])
-    if overlap_limit is not None:
-        check_stiffness(state, p0, law.young, stage="consolidation", limit=overlap_limit)
-    state.wall_vel[:] = 0.0
-    info = dict(expansion_steps=expansion_steps, consolidation_steps=steps - expansion_steps,
-                homothety=factor, wall_time=_time.perf_counter() - t_start, dt=state.dt,
-                stress_error=err, unbalanced=unbalanced, **controlled)
-    if log:
-        log(f"consolidation: {steps - expansion_steps} steps, error {err:.2e}, unbalanced {unbalanced:.2e}")
-    return state, info
+    rate = max_strain_rate or consolidation_strain_rate(2.0 * sizes.r_mean, p_prep, law.density)
+    steps, err, unbalanced = consolidate_to(state, p_prep, settings, max_strain_rate=rate, chunk=chunk,
+                                            max_steps=max_steps, steps=steps)
+    if target is not None:
+        controlled["prepared_void_ratio"] = check_void_ratio(void_ratio(state), law, settings, p_prep,
+                                                             controlled["controlled_friction_deg"])
+    return state, expansion_steps, factor, steps, err, unbalanced, controlled
 
 
 def _loose_cloud(law: ContactLaw, sizes: SizeDistribution, settings: SampleSettings, friction_deg: float):

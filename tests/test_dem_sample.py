@@ -10,6 +10,7 @@ from dem.engine import advance
 from dem.measure import porosity, unbalanced_force_ratio, wall_stresses
 from dem.neighbours import brute_force_pairs
 from dem.params import ContactLaw, ParameterError, SampleSettings, SizeDistribution
+import dem.sample as sample_module
 from dem.sample import VoidRatioError, build_sample, random_cloud, scale_state, void_ratio
 
 CHENDE = ContactLaw(young=800e6, stiffness_ratio=0.1, friction_deg=22.0, rolling_beta=0.6, density=2650.0)
@@ -106,21 +107,29 @@ def test_a_sample_prepared_to_a_void_ratio_hits_it_at_p0(to_target):
 
 
 def test_a_target_at_the_preparation_stress_then_consolidated_to_p0(to_target):
-    """With preparation_p0 the target is met at that stress: the same packing (same steps up to
-    there) then consolidated to a higher p0 is denser than the target."""
+    """With preparation_p0 the target is met at that stress, and the packing then consolidated to a
+    higher p0 is denser than the target. The samples of one preparation share the packing up to the
+    preparation stress (built once per process): bit for bit what each would be built alone."""
     state, info = to_target
-    settings = dataclasses.replace(TARGET, p0=400e3, preparation_p0=TARGET.p0)
-    high, high_info = build_sample(CHENDE, SIZES, settings, chunk=250)
-    assert high_info["prepared_void_ratio"] == info["prepared_void_ratio"]
-    assert void_ratio(high) < void_ratio(state)
-    assert np.all(np.abs(wall_stresses(high) / 400e3 - 1) <= settings.stress_tolerance)
+    at_prep = dataclasses.replace(TARGET, preparation_p0=TARGET.p0)
+    higher = dataclasses.replace(at_prep, p0=400e3)
+    same, _ = build_sample(CHENDE, SIZES, at_prep, chunk=250)
+    np.testing.assert_array_equal(same.pos, state.pos)  # preparation_p0 = p0: the sample without it
+    shared, shared_info = build_sample(CHENDE, SIZES, higher, chunk=250)
+    sample_module._PREPARED.clear()
+    alone, _ = build_sample(CHENDE, SIZES, higher, chunk=250)
+    for name in ("pos", "radius", "wall_pos", "force", "hist"):
+        np.testing.assert_array_equal(getattr(shared, name), getattr(alone, name))
+    assert shared_info["prepared_void_ratio"] == info["prepared_void_ratio"]
+    assert void_ratio(shared) < void_ratio(state)
+    assert np.all(np.abs(wall_stresses(shared) / 400e3 - 1) <= higher.stress_tolerance)
 
 
 @pytest.mark.parametrize("target, reason", [(3.0, "looser than this preparation packs"),
                                             (0.3, "denser than this preparation packs")])
 def test_an_unreachable_target_void_ratio_is_a_one_line_error(target, reason):
     with pytest.raises(VoidRatioError) as err:
-        build_sample(CHENDE, SIZES, dataclasses.replace(TARGET, target_void_ratio=target), chunk=250)
+        build_sample(CHENDE, SIZES, dataclasses.replace(TARGET, n_particles=100, target_void_ratio=target), chunk=250)
     message = str(err.value)
     assert message.startswith(f"target_void_ratio: {target:g} is {reason}") and "\n" not in message
 
