@@ -470,7 +470,7 @@ def calibrate_preparation(results: Path) -> str:
             cells += [f"{st['pairwise_misfit']:.3g}", f"{d['cpu_seconds'][prep]['sample']:.1f}"]
             rows.append(cells)
     head = ["preparation at 100 kPa", "p0", "void ratio"] + [f"{v[0]} (R² on e)" for v in CALIBRATION_QUANTITIES.values()] \
-        + ["misfit between two seeds", "CPU s per sample"]
+        + ["misfit between two seeds", "CPU s per sample (both p0)"]
     load = d["load_average_before"][0]
     return (f"The default preparation at p0 = {d['preparation_p0'] * 1e-3:g} kPa, the round trip's true contact "
             f"parameters: void ratio at p0 per seed ({', '.join(map(str, sorted({r['seed'] for r in d['density']})))}) "
