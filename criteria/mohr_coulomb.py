@@ -67,6 +67,10 @@ class MohrCoulomb(Criterion):
     def radius_ratio(self, theta_deg):
         return mohr_coulomb_radius_ratio(self.sin_phi, theta_deg)
 
+    def section_corners(self) -> tuple[float, ...]:
+        """Lode angles (deg) of the section's corners in [−30°, 30°]: the two meridians."""
+        return (-30.0, 30.0)
+
     def _scale(self) -> float:
         return 3.0 / (3.0 - self.sin_phi)
 

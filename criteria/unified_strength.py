@@ -129,6 +129,23 @@ class UnifiedStrength(Criterion):
         rho2 = -c2.sum() / (c @ c2)
         return np.minimum(rho1, rho2)
 
+    def section_corners(self) -> tuple[float, ...]:
+        """Lode angles (deg) of the corners of the deviatoric section in [−30°, 30°], in order.
+
+        The section is straight between them: the compression and extension meridians and, for
+        B > 0 with the two branches distinct, the interior kink where F1 = F2 (∂F/∂σ2 changes sign
+        there, which is where a plane-strain limit state sits).
+        """
+        c1, c2, _ = self._coefficients()
+        d = c1 / (self.alpha1 - 1.0) - c2 / (self.alpha2 - 1.0)  # (c_i/k_i)·e(θ) equal at the kink
+        # d·e(θ) ∝ cos a (d0 − (d1 + d2)/2) + sin a (√3/2)(d1 − d2), a = θ + 30°
+        x, y = d[0] - 0.5 * (d[1] + d[2]), 0.5 * math.sqrt(3.0) * (d[1] - d[2])
+        if math.hypot(x, y) <= 1e-12 * np.abs(d).sum() + 1e-300:
+            return (-30.0, 30.0)
+        theta = math.degrees(math.atan2(-x, y)) - 30.0
+        theta = (theta + 90.0) % 180.0 - 90.0  # the root modulo 180°
+        return (-30.0, theta, 30.0) if -30.0 + 1e-9 < theta < 30.0 - 1e-9 else (-30.0, 30.0)
+
     def yu_switch_branch(self, s):
         """Yu's original σ2 rule: True where it selects F1 (σ̃2 ≤ (σ̃1 + α1 σ̃3)/(1 + α1)).
 

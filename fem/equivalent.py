@@ -161,7 +161,33 @@ class Scaled:
 
 
 @dataclass(frozen=True)
-class Rounded:
+class _HyperbolicApex:
+    """What :class:`Rounded` and :class:`RoundedPyramid` share: ``base`` with its tip δ Pa inside its apex."""
+
+    base: object
+    delta: float
+
+    def __post_init__(self):
+        if not (math.isfinite(self.delta) and self.delta > 0.0):
+            raise ValueError(f"delta: must be a positive stress in Pa, got {self.delta!r}")
+
+    @property
+    def name(self) -> str:
+        return self.base.name
+
+    @property
+    def attraction(self) -> float:
+        return self.base.attraction - self.delta
+
+    def radius_ratio(self, theta_deg):
+        return self.base.radius_ratio(theta_deg)
+
+    def friction_angle(self, theta_deg=-30.0):
+        return self.base.friction_angle(theta_deg)
+
+
+@dataclass(frozen=True)
+class Rounded(_HyperbolicApex):
     """``base`` (a cone with a smooth deviatoric section) with a hyperbolic apex of size ``delta`` Pa.
 
     Every criterion of the project reads ``F = g(s) − k·p̃`` (p̃ = p + a, g positively homogeneous of
@@ -173,12 +199,8 @@ class Rounded:
     puts the tip on the compression side, for soil a surcharge keeps off the apex anyway).
     """
 
-    base: object
-    delta: float
-
     def __post_init__(self):
-        if not (math.isfinite(self.delta) and self.delta > 0.0):
-            raise ValueError(f"delta: must be a positive stress in Pa, got {self.delta!r}")
+        super().__post_init__()
         reference = 1e5
         f0 = float(self.base.yield_function(np.zeros(3)))
         f1 = float(self.base.yield_function(np.full(3, reference)))
@@ -186,14 +208,6 @@ class Rounded:
 
     #: the return mapping needs no corner or apex treatment for this surface
     smooth = True
-
-    @property
-    def name(self) -> str:
-        return self.base.name
-
-    @property
-    def attraction(self) -> float:
-        return self.base.attraction - self.delta
 
     def _root(self, s, f_base):
         p_shift = s.mean(axis=-1) + self.base.attraction
@@ -231,11 +245,105 @@ class Rounded:
         r = np.asarray(self.base.radius(p_cone - self.base.attraction, theta_deg), dtype=float)
         return np.where(p_shift >= self.delta, r, np.nan)
 
-    def radius_ratio(self, theta_deg):
-        return self.base.radius_ratio(theta_deg)
 
-    def friction_angle(self, theta_deg=-30.0):
-        return self.base.friction_angle(theta_deg)
+def section_corners(surface) -> tuple[float, ...] | None:
+    """Lode angles (deg) of the corners of a polygonal deviatoric section (MC, UST and their
+    :class:`Scaled` and :class:`Shifted` surfaces, which keep the corners), or None."""
+    while isinstance(surface, (Scaled, Shifted)):
+        surface = surface.base
+    corners = getattr(surface, "section_corners", None)
+    return None if corners is None else tuple(corners())
+
+
+@dataclass(frozen=True)
+class RoundedPyramid(_HyperbolicApex):
+    r"""``base`` (a cone with a polygonal section: UST, MC) with a hyperbolic apex of size ``delta`` Pa.
+
+    In the sorted sector the section is a polygon with corners at the Lode angles of
+    :func:`section_corners` (the compression and extension meridians and the UST kink), straight
+    between them (checked on construction). Its gauge ``U(s) = max_j w_j·s`` (``w_j = m_j/h_j``:
+    outward unit normal and support distance of face j, s the sorted deviator) makes the cone
+    ``U(s) = p̃`` (p̃ = p + a), and the rounded surface is
+
+    .. math:: F_r = M_c\left(\sqrt{U(s)^2 + \delta^2} - \tilde p\right)
+
+    (Abbo & Sloan 1995), F_r = q − M_c p̃ on the compression meridian away from the tip. Every face
+    becomes a hyperbolic surface whose meridian tends to the cone's; the corners of the section stay
+    sharp, so the kink and the meridian edges are curves ``s = ρ(p̃) V_j``, ``ρ = √(p̃² − δ²)``, that
+    meet at the tip p̃ = δ, where the surface is smooth (its normal is hydrostatic). The closest point
+    is found by :func:`fem.return_map._pyramid_closest_point` (a one-dimensional convex problem in p̃
+    with the section projected in closed form). Lies between the cones shifted by ``a − δ`` and a.
+    """
+
+    #: the return mapping takes :func:`fem.return_map._pyramid_closest_point`
+    pyramid = True
+
+    def __post_init__(self):
+        from fem.return_map import lode_direction
+
+        super().__post_init__()
+        corners = section_corners(self.base)
+        if corners is None:
+            raise ValueError(f"criterion {self.base.name!r}: no polygonal section to round (a UST or MC is needed)")
+        theta = np.asarray(corners, dtype=float)
+        vertices = np.asarray(self.base.radius_ratio(theta), dtype=float)[:, None] * lode_direction(theta)
+        edge = np.diff(vertices, axis=0)
+        tangent = edge / np.linalg.norm(edge, axis=1)[:, None]
+        normal = vertices[:-1] - np.einsum("ji,ji->j", vertices[:-1], tangent)[:, None] * tangent
+        support = np.linalg.norm(normal, axis=1)
+        normal /= support[:, None]
+        mid = 0.5 * (theta[:-1] + theta[1:])
+        on_face = np.asarray(self.base.radius_ratio(mid), dtype=float)[:, None] * lode_direction(mid)
+        if not np.allclose(np.einsum("ji,ji->j", on_face, normal), support, rtol=1e-9):
+            raise ValueError(f"criterion {self.base.name!r}: the section is not straight between its corners")
+        for key, value in (("vertices", vertices), ("normals", normal), ("supports", support),
+                           ("_k", float(np.sqrt(1.5) * self.base.radius_ratio(-30.0)))):
+            object.__setattr__(self, key, value)
+
+    @property
+    def cone_attraction(self) -> float:
+        """Pa, the attraction of the sharp cone (the tip lies δ inside its apex)."""
+        return self.base.attraction
+
+    def _sorted(self, s):
+        s = np.asarray(s, dtype=float)
+        order = np.argsort(-s, axis=-1, kind="stable")
+        ts = np.take_along_axis(s, order, axis=-1)
+        p = ts.mean(axis=-1)
+        values = np.einsum("...i,ji->...j", ts - p[..., None], self.normals / self.supports[:, None])
+        face = np.argmax(values, axis=-1)
+        U = np.take_along_axis(values, face[..., None], axis=-1)[..., 0]
+        return order, p + self.base.attraction, U, face
+
+    def yield_function(self, s):
+        _, p_shift, U, _ = self._sorted(s)
+        return self._k * (np.sqrt(U * U + self.delta**2) - p_shift)
+
+    def value_and_gradient(self, s):
+        order, p_shift, U, face = self._sorted(s)
+        root = np.sqrt(U * U + self.delta**2)
+        w = (self.normals / self.supports[:, None])[face]
+        g = self._k * ((U / root)[..., None] * w - 1.0 / 3.0)
+        out = np.empty_like(g)
+        np.put_along_axis(out, order, g, axis=-1)
+        return self._k * (root - p_shift), out
+
+    def gradient(self, s):
+        return self.value_and_gradient(s)[1]
+
+    def hessian(self, s):
+        order, _, U, face = self._sorted(s)
+        root = np.sqrt(U * U + self.delta**2)
+        w = (self.normals / self.supports[:, None])[face]
+        inverse = np.argsort(order, axis=-1)
+        w = np.take_along_axis(w, inverse, axis=-1)
+        return (self._k * self.delta**2 / root**3)[..., None, None] * w[..., :, None] * w[..., None, :]
+
+    def radius(self, p, theta_deg):
+        p_shift = np.asarray(p, dtype=float) + self.base.attraction
+        rho = np.sqrt(np.maximum(p_shift * p_shift - self.delta**2, 0.0))
+        r = np.asarray(self.base.radius_ratio(theta_deg), dtype=float) * rho
+        return np.where(p_shift >= self.delta, r, np.nan)
 
 
 def _sin_phi_at(criterion, theta_deg):

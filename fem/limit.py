@@ -15,15 +15,17 @@ What the own run analyses
   attraction`` (≥ 0; the weight of two edge elements, vanishing with the mesh) is added, and removed
   again by Caquot's corresponding states: the shifted soil carries the pressure of the plain soil
   under a surcharge a, less a, so ``a·(dq_u/dq0 − 1)`` is subtracted (:func:`shift_correction`).
-* **Hyperbolic apex** (:class:`fem.equivalent.Rounded`) for every surface with a smooth deviatoric
-  section (DP, VE, LD, MN and their Davis equivalents) under associated flow: rounding
-  ``δ = ROUNDING·a``, or without a shift ``ROUNDING_UNSHIFTED·(q0 + attraction)``. With the sharp apex the few points next to the footing edge that reach it
-  have zero stiffness and the global Newton stalls on them (fem/README.md, "Why the
-  Lode-dependent surfaces stalled"); rounded, the surface is smooth everywhere and its return is
-  one Newton iteration on one face. The rounded surface lies between the cones shifted by
-  ``a − δ`` and ``a``, so its effect on q_u is at most ``δ·(N_q − 1)``; the measured effect is in
-  the README.
-* Mohr-Coulomb and UST keep their corners and apex (multi-surface return of
+* **Hyperbolic apex** under associated flow, rounding ``δ = ROUNDING·a``, or without a shift
+  ``ROUNDING_UNSHIFTED·(q0 + attraction)``: :class:`fem.equivalent.Rounded` for every surface with a
+  smooth deviatoric section (DP, VE, LD, MN and their Davis equivalents), smooth everywhere, its
+  return one Newton iteration on one face; :class:`fem.equivalent.RoundedPyramid` for a UST with
+  its kink inside the sector (B > 0), whose section corners stay sharp (the return in
+  :func:`fem.return_map._pyramid_closest_point`). With the sharp apex the few points next to the
+  footing edge that reach it have zero stiffness and the global Newton stalls on them
+  (fem/README.md, "Why the Lode-dependent surfaces stalled"). The rounded surface lies between the
+  cones shifted by ``a − δ`` and ``a``, so its effect on q_u is at most ``δ·(N_q − 1)``; the
+  measured effect is in the README.
+* Mohr-Coulomb (and a UST with B = 0) keeps its corners and apex (multi-surface return of
   :mod:`fem.return_map`).
 
 The cross-check: at a plane-strain limit state with no out-of-plane plastic strain every
@@ -36,7 +38,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from fem.equivalent import Rounded, Scaled, Shifted, plane_strain_friction_angle
+from fem.equivalent import Rounded, RoundedPyramid, Scaled, Shifted, plane_strain_friction_angle, section_corners
 from fem.footing import FootingResult, analyse_footing
 from fem.material import SoilModel
 from fem.plane_strain import Elasticity
@@ -109,10 +111,16 @@ def plane_strain_equivalent(surface, dilatancy_deg):
     return MohrCoulomb(phi_deg=phi_ps, c=surface.attraction * math.tan(math.radians(phi_ps)))
 
 
+def kinked_section(surface) -> bool:
+    """The section is a polygon with a corner inside the sector (a UST with B > 0), scaled or not."""
+    corners = section_corners(surface)
+    return corners is not None and len(corners) > 2
+
+
 def apex_rounding(surface, shift: float, surcharge: float, dilatancy_deg: float | None) -> float:
-    """δ (Pa) of the hyperbolic apex of the own run's surface; 0 = sharp apex (no smooth section,
+    """δ (Pa) of the hyperbolic apex of the own run's surface; 0 = sharp apex (Mohr-Coulomb,
     a Drucker-Prager potential, or nothing to set its size: weightless, no surcharge, no cohesion)."""
-    if dilatancy_deg is not None or not smooth_section(surface):
+    if dilatancy_deg is not None or not (smooth_section(surface) or kinked_section(surface)):
         return 0.0
     if shift > 0.0:
         return ROUNDING * shift
@@ -123,7 +131,9 @@ def apex_rounding(surface, shift: float, surcharge: float, dilatancy_deg: float 
 def analysed_surface(surface, shift: float, rounding: float):
     """The surface the own run analyses: apex shift, and a hyperbolic apex of size ``rounding``."""
     analysed = Shifted(surface, shift) if shift > 0.0 else surface
-    return Rounded(analysed, rounding) if rounding > 0.0 else analysed
+    if rounding <= 0.0:
+        return analysed
+    return Rounded(analysed, rounding) if smooth_section(surface) else RoundedPyramid(analysed, rounding)
 
 
 @dataclass(frozen=True)

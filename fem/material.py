@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fem.plane_strain import Elasticity, component_tangent, principal, recompose
-from fem.return_map import SurfaceGeometry, return_map
+from fem.return_map import SurfaceGeometry, needs_geometry, return_map
 
 
 @dataclass(frozen=True)
@@ -45,13 +45,12 @@ class SoilModel:
     criterion: object
     elasticity: Elasticity
     dilatancy_deg: float | None = None
-    geometry: SurfaceGeometry | None = field(init=False, repr=False)  #: None for a smooth surface
+    geometry: SurfaceGeometry | None = field(init=False, repr=False)  #: None for a surface with a rounded apex
 
     def __post_init__(self):
         if self.dilatancy_deg is not None and not (np.isfinite(self.dilatancy_deg) and 0.0 <= self.dilatancy_deg < 90.0):
             raise ValueError(f"dilatancy: angle must be in [0, 90) degrees, got {self.dilatancy_deg!r}")
-        smooth = getattr(self.criterion, "smooth", False)
-        object.__setattr__(self, "geometry", None if smooth else SurfaceGeometry.of(self.criterion))
+        object.__setattr__(self, "geometry", SurfaceGeometry.of(self.criterion) if needs_geometry(self.criterion) else None)
 
     @property
     def flow(self) -> str:

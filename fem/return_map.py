@@ -32,6 +32,13 @@ Flow rules
   branches meet, and the apex alike. Corner points are then projected exactly onto their meridian
   line, so their tangent is the exact derivative of that projection.
 
+* Associated, on a polygonal section with a hyperbolic apex (``criterion.pyramid``:
+  :class:`fem.equivalent.RoundedPyramid`, a UST with its kink): a one-dimensional convex problem
+  in the shifted mean stress with the section polygon projected in closed form, and its exact
+  derivative as the tangent (:func:`_pyramid_closest_point`). The corner search above misses the
+  UST kink for trials far beyond the apex (fem/README.md, "Why the Lode-dependent surfaces
+  stalled", item 4).
+
 Tolerances are relative to the stress level of each point (``max |σ_tr| + |p_apex|``), never to the
 cohesion alone, so cohesionless soil is the ordinary case.
 """
@@ -166,7 +173,8 @@ def return_map(trial: np.ndarray, criterion, elasticity: Elasticity, dilatancy_d
     if trial.ndim != 2 or trial.shape[1] != 3:
         raise ValueError(f"trial: expected principal stresses of shape (N, 3), got {trial.shape}")
     smooth = getattr(criterion, "smooth", False)
-    if not smooth:
+    pyramid = getattr(criterion, "pyramid", False)
+    if needs_geometry(criterion):
         geometry = geometry or SurfaceGeometry.of(criterion)
     n = trial.shape[0]
     stress = trial.copy()
@@ -177,10 +185,12 @@ def return_map(trial: np.ndarray, criterion, elasticity: Elasticity, dilatancy_d
     iterations = 0
     if np.any(plastic):
         t = trial[plastic]
+        if (smooth or pyramid) and dilatancy_deg is not None:
+            raise ValueError("dilatancy: a surface with a rounded apex is analysed with associated flow only")
         if smooth:
-            if dilatancy_deg is not None:
-                raise ValueError("dilatancy: a rounded (smooth) surface is analysed with associated flow only")
             s, A, k, iterations = _smooth_closest_point(t, criterion, elasticity, scale[plastic])
+        elif pyramid:
+            s, A, k, iterations = _pyramid_closest_point(t, criterion, elasticity)
         elif dilatancy_deg is None:
             s, A, k, iterations = _closest_point(t, criterion, elasticity, geometry, scale[plastic])
         else:
@@ -188,6 +198,12 @@ def return_map(trial: np.ndarray, criterion, elasticity: Elasticity, dilatancy_d
                                                 plane_strain_potential_slope(dilatancy_deg))
         stress[plastic], tangent[plastic], kind[plastic] = s, A, k
     return ReturnResult(stress=stress, tangent=tangent, kind=kind, iterations=iterations)
+
+
+def needs_geometry(criterion) -> bool:
+    """The return of ``criterion`` reads its straight meridians (:class:`SurfaceGeometry`): every
+    surface but the rounded ones (``smooth`` cones, ``pyramid`` sections with a hyperbolic apex)."""
+    return not (getattr(criterion, "smooth", False) or getattr(criterion, "pyramid", False))
 
 
 def _stress_level(stress: np.ndarray, geometry: SurfaceGeometry | None, criterion) -> np.ndarray:
@@ -333,6 +349,108 @@ def _smooth_closest_point(t, criterion, elasticity, scale, max_iter=60):
     A = XiC - Xin[:, :, None] * nXiC[:, None, :] / np.einsum("ni,ni->n", g, Xin)[:, None, None]
     A[~converged] = np.nan
     return sigma, A, np.full(n, FACE, dtype=np.int8), iterations
+
+
+def _pyramid_closest_point(t, surface, elasticity, max_iter=80):
+    r"""Closest point on a polygonal cone with a hyperbolic apex (:class:`fem.equivalent.RoundedPyramid`).
+
+    The complementary-energy distance of isotropic elasticity splits into a volumetric and a
+    deviatoric part, ``(p − p_tr)²/K + |s − s_tr|²/(2G)``, and the surface at p̃ is the section
+    polygon scaled by ``ρ(p̃) = √(p̃² − δ²)``. So the return is a convex problem in p̃ alone,
+
+    .. math:: \min_{\tilde p \ge \delta}\ \frac{(\tilde p - \tilde p_{tr})^2}{K}
+              + \frac{\operatorname{dist}^2(s_{tr},\ \rho(\tilde p)\,P)}{2G},
+
+    the distance to the scaled polygon taken in closed form: projection onto a face (a FACE
+    return, one surface) or onto a corner (an EDGE return: the kink of the UST, where both
+    branches are active — Koiter's two-surface return — or a meridian edge). With ``c = h m``
+    (face: outward normal m, support h) or ``c = V`` (corner) and ``x = p̃ = √(ρ² + δ²)``, its
+    stationarity times ρ/x > 0 is, in ρ,
+
+    .. math:: \psi(\rho) = \frac{(x - \tilde p_{tr})\,\rho}{K x} - \frac{c\cdot s_{tr}}{2G}
+              + \frac{|c|^2 \rho}{2G} = 0,
+
+    finite down to the tip (ρ = 0) and linear in ρ for δ = 0; it changes sign once on
+    ``[0, max(U_tr, √(p̃_tr² − δ²))]`` (U_tr the gauge of the trial deviator) and is solved by
+    Newton safeguarded by bisection. The tangent is the exact derivative of that solution,
+
+    .. math:: \frac{d\sigma}{d\sigma_{tr}} = P_{face} + \Big(\frac{\rho}{x}\mathbf 1 + c\Big)
+              \otimes \frac{d\rho}{d\sigma_{tr}}, \qquad
+              \frac{d\rho}{d\sigma_{tr}} = \frac{\rho\,\mathbf 1/(3Kx) + c/(2G)}{\psi'},
+
+    ``P_face = P_dev − m mᵀ`` on a face and 0 at a corner: at the kink it carries the curvature of
+    the hyperbolic meridian, and near the tip no point gets a zero tangent (the tip is smooth).
+    """
+    K, G = elasticity.bulk, elasticity.shear
+    delta = surface.delta
+    n = t.shape[0]
+    order = np.argsort(-t, axis=1, kind="stable")
+    ts = np.take_along_axis(t, order, axis=1)
+    p_tr = ts.mean(axis=1)
+    s_tr = ts - p_tr[:, None]
+    pt = p_tr + surface.cone_attraction
+    V = surface.vertices
+    edge = np.diff(V, axis=0)
+    length2 = np.einsum("ji,ji->j", edge, edge)
+    c_face = surface.supports[:, None] * surface.normals
+
+    def piece(rows, rho):
+        """Projection of s_tr onto ρ·P: c, face index, on-face flag, foot, ψ, ψ', x = p̃."""
+        s_r, m = s_tr[rows], rho.size
+        x = np.sqrt(rho * rho + delta * delta)
+        # segment parameter of the foot on each face, clamped to the face
+        u = np.einsum("nji,ji->nj", s_r[:, None, :] - rho[:, None, None] * V[None, :-1], edge)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.nan_to_num(np.clip(u / (rho[:, None] * length2[None, :]), 0.0, 1.0))
+        feet = rho[:, None, None] * (V[None, :-1] + u[:, :, None] * edge[None])
+        d2 = np.einsum("nji,nji->nj", s_r[:, None, :] - feet, s_r[:, None, :] - feet)
+        j = np.argmin(d2, axis=1)
+        uj = u[np.arange(m), j]
+        interior = (uj > 0.0) & (uj < 1.0)
+        c = np.where(interior[:, None], c_face[j], V[np.where(uj >= 1.0, j + 1, j)])
+        cs = np.einsum("ni,ni->n", c, s_r)
+        cc = np.einsum("ni,ni->n", c, c)
+        psi = (x - pt[rows]) * rho / (K * x) - cs / (2.0 * G) + cc * rho / (2.0 * G)
+        dpsi = (1.0 - pt[rows] * delta * delta / x**3) / K + cc / (2.0 * G)
+        return c, j, interior, feet[np.arange(m), j], psi, dpsi, x
+
+    U = np.einsum("ni,ji->nj", s_tr, surface.normals / surface.supports[:, None]).max(axis=1)
+    lo = np.zeros(n)
+    hi = np.sqrt(np.maximum(U * U, pt * pt - delta * delta))
+    rho = hi.copy()
+    active = np.ones(n, dtype=bool)
+    tol = 1e-14 * (hi + delta + np.abs(pt))
+    it = 0
+    for it in range(1, max_iter + 1):
+        a = np.flatnonzero(active)
+        if a.size == 0:
+            break
+        *_, psi, dpsi, _ = piece(a, rho[a])
+        lo[a] = np.where(psi < 0.0, rho[a], lo[a])
+        hi[a] = np.where(psi > 0.0, rho[a], hi[a])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            newton = rho[a] - psi / dpsi
+        inside = (newton >= lo[a]) & (newton <= hi[a]) & np.isfinite(newton)
+        new = np.where(inside, newton, 0.5 * (lo[a] + hi[a]))
+        done = (np.abs(new - rho[a]) <= tol[a]) | (hi[a] - lo[a] <= tol[a]) | (psi == 0.0)
+        rho[a] = new
+        active[a[done]] = False
+    else:
+        if np.any(active):
+            raise ReturnMappingError(f"rounded-pyramid return did not converge for {int(active.sum())} points")
+    c, j, interior, foot, psi, dpsi, x = piece(np.arange(n), rho)
+    stress = (x - surface.cone_attraction)[:, None] + foot
+    # dρ/dσ_tr, then the tangent of the sorted returned stresses: σ = (x − a)·1 + foot(ρ), dx = (ρ/x) dρ
+    drho = ((rho / (3.0 * K * x))[:, None] + c / (2.0 * G)) / dpsi[:, None]
+    A = ((rho / x)[:, None] + c)[:, :, None] * drho[:, None, :]
+    m = surface.normals[j]
+    P_face = (np.eye(3) - 1.0 / 3.0)[None] - m[:, :, None] * m[:, None, :]
+    A += np.where(interior[:, None, None], P_face, 0.0)
+    kind = np.where(interior, FACE, EDGE).astype(np.int8)
+    inverse = np.argsort(order, axis=1)
+    stress = np.take_along_axis(stress, inverse, axis=1)
+    A = A[np.arange(n)[:, None, None], inverse[:, :, None], inverse[:, None, :]]
+    return stress, A, kind, it
 
 
 def _value_and_gradient(criterion):

@@ -6,8 +6,8 @@ import pytest
 
 import criteria as cr
 from criteria.unified_strength import alpha_from_phi
-from fem.equivalent import (Rounded, Scaled, Shifted, davis_angle, davis_equivalent, plane_strain_friction_angle,
-                            potential_lode_angle)
+from fem.equivalent import (Rounded, RoundedPyramid, Scaled, Shifted, davis_angle, davis_equivalent,
+                            plane_strain_friction_angle, potential_lode_angle)
 from fem.footing import analyse_footing
 from fem.material import SoilModel
 from fem.plane_strain import Elasticity
@@ -150,21 +150,26 @@ def test_cohesionless_self_weight_footing_reaches_its_own_limit(crit):
         assert limit.rounding == 0.0 and limit.equivalent is None and math.isnan(limit.equivalent_capacity)
 
 
-def test_rounded_apex_surface():
-    # √(g² + (kδ)²) − k p̃: its derivatives are those of F (central differences), its radius is on
-    # F = 0, it lies inside the cone, meets it far from the apex, and its tip is δ inside the apex.
-    base = Shifted(davis_equivalent(VE, 4.77).criterion, 300.0)
-    surface = Rounded(base, 150.0)
-    from criteria.invariants import principal_stresses
-
-    x = STATES
-    h = 1.0
+def _check_derivatives(surface, x, h=1.0):
+    """∇F and ∇²F of ``surface`` at ``x`` against central differences of F and ∇F."""
     g = np.stack([(surface.yield_function(x + h * e) - surface.yield_function(x - h * e)) / (2 * h) for e in np.eye(3)], -1)
     H = np.stack([(surface.gradient(x + h * e) - surface.gradient(x - h * e)) / (2 * h) for e in np.eye(3)], -1)
     np.testing.assert_allclose(surface.gradient(x), g, atol=1e-7)
     np.testing.assert_allclose(surface.hessian(x), H, atol=1e-7 * np.abs(H).max())
-    p = np.array([-140.0, 0.0, 1e3, 1e5])
-    theta = np.array([-30.0, -5.0, 12.0, 30.0])
+
+
+@pytest.mark.parametrize("kind", [Rounded, RoundedPyramid], ids=lambda k: k.__name__)
+def test_rounded_apex_surface(kind):
+    # √(g² + (kδ)²) − k p̃: its derivatives are those of F (central differences), its radius is on
+    # F = 0, it lies inside the cone, meets it far from the apex, and its tip is δ inside the apex.
+    # A smooth cone (VE) and a polygonal section (UST, its kink included).
+    base = Shifted(davis_equivalent(VE if kind is Rounded else UST, 4.77).criterion, 300.0)
+    surface = kind(base, 150.0)
+    from criteria.invariants import principal_stresses
+
+    _check_derivatives(surface, STATES)
+    p = np.array([-140.0, 0.0, 1e3, 1e5, 1e5])
+    theta = np.array([-30.0, -5.0, 12.0, 30.0, UST.section_corners()[1]])
     s = principal_stresses(p, theta, r=surface.radius(p, theta))
     np.testing.assert_allclose(surface.yield_function(s), 0.0, atol=1e-9 * 1e5)
     assert np.all(surface.radius(p, theta) < base.radius(p, theta))
@@ -188,3 +193,56 @@ def test_combined_evaluations_are_the_separate_ones_exactly(crit):
         f, g, H = value_gradient_hessian(surface, x)
         assert np.array_equal(f, surface.yield_function(x)) and np.array_equal(g, surface.gradient(x))
         assert np.array_equal(H, surface.hessian(x))
+
+
+def test_ust_section_corners_are_its_meridians_and_its_kink():
+    # The kink is where the two branches are equal on the surface (∂F/∂σ2 changes sign there).
+    from criteria.invariants import principal_stresses
+
+    theta = UST.section_corners()
+    assert theta[0] == -30.0 and theta[-1] == 30.0 and len(theta) == 3
+    s = principal_stresses(1e5, theta[1], r=UST.radius(1e5, theta[1]))
+    f1, f2 = UST.branches(s)
+    assert f1 == pytest.approx(f2, abs=1e-9 * 1e5) and abs(f1) < 1e-9 * 1e5
+    g_minus = UST.gradient(principal_stresses(1e5, theta[1] - 0.1, r=UST.radius(1e5, theta[1] - 0.1)))
+    g_plus = UST.gradient(principal_stresses(1e5, theta[1] + 0.1, r=UST.radius(1e5, theta[1] + 0.1)))
+    assert g_minus[1] < 0.0 < g_plus[1]
+    assert cr.UnifiedStrength(alpha1=3.0, alpha2=3.0, B=0.0).section_corners() == (-30.0, 30.0)
+    assert cr.MohrCoulomb(phi_deg=30.0).section_corners() == (-30.0, 30.0)
+
+
+def test_rounded_pyramid_surface():
+    # F = q − M_c p̃ of the UST on its compression meridian as δ → 0; only polygonal sections.
+    from criteria.invariants import principal_stresses
+
+    # on the compression meridian F = q − M_c p̃ of the cone as δ → 0
+    c = principal_stresses(np.full(3, 2e5), -30.0, r=np.array([1e4, 5e4, 3e5]))
+    np.testing.assert_allclose(RoundedPyramid(Shifted(UST, 300.0), 1e-9).yield_function(c),
+                               Shifted(UST, 300.0).yield_function(c), rtol=1e-9)
+    with pytest.raises(ValueError, match="polygonal"):
+        RoundedPyramid(VE, 100.0)
+    with pytest.raises(ValueError, match="delta"):
+        RoundedPyramid(UST, 0.0)
+
+
+@pytest.mark.parametrize("case", ["self_weight_associated", "chende_davis"])
+def test_ust_with_its_kink_reaches_its_own_plateau(case):
+    # A UST with B > 0 on its own return (hyperbolic apex, sharp kink): cohesionless, self-weight,
+    # rough, to the plateau of its own curve, within 2 % of its plane-strain Mohr-Coulomb check.
+    # "chende_davis" is the UST fitted to the Chende failure points of a default run with Davis's
+    # equivalent of the DEM's ψ = 4.77° (the product's default case).
+    from fem.mesh import footing_mesh
+
+    if case == "self_weight_associated":
+        surface, elasticity = cr.UnifiedStrength(alpha1=3.0, alpha2=3.54, B=0.5), Elasticity(young=50e6, poisson=0.25)
+    else:
+        ust = cr.UnifiedStrength(alpha1=4.171, alpha2=5.227, B=0.54)
+        surface, elasticity = davis_equivalent(ust, 4.77).criterion, Elasticity(young=77.7e6, poisson=0.25)
+    phi = plane_strain_friction_angle(surface)[0]
+    jaky = 1.0 - math.sin(math.radians(float(surface.friction_angle(-30.0))))
+    kw = dict(width=2.0, gamma=18e3, surcharge=0.0, rough=True, K0=jaky, mesh_level=0, extent_phi_deg=phi,
+              max_settlement=0.5)
+    own, limit = limit_load(surface, elasticity, None, footing_mesh(2.0, 0, None, phi_deg=phi).h_edge, **kw)
+    assert own.limit_reached and limit.reason == "plateau"
+    assert limit.rounding == pytest.approx(0.5 * limit.apex_shift) and limit.apex_shift > 0.0
+    assert limit.bearing_capacity == pytest.approx(limit.equivalent_capacity, rel=0.02)

@@ -4,7 +4,7 @@ import pytest
 
 import criteria as cr
 from criteria.unified_strength import alpha_from_phi
-from fem.equivalent import Rounded, Shifted
+from fem.equivalent import Rounded, RoundedPyramid, Scaled, Shifted
 from fem.plane_strain import Elasticity
 from fem.return_map import (APEX, EDGE, ELASTIC, FACE, SurfaceGeometry, lode_direction,
                             plane_strain_potential_slope, return_map)
@@ -216,3 +216,96 @@ def test_smooth_return_on_a_rounded_cone(name):
         X = P[..., None] + np.nan_to_num(np.asarray(surface.radius(P, TH)))[..., None] * lode_direction(TH)
         d = np.einsum("...i,ij,...j->...", X - t, C, X - t)
         assert (s - t) @ C @ (s - t) <= d.min() * (1 + 1e-6)
+
+
+#: UST with its kink inside the sector: sharp apex shifted by 1 kPa and rounded by δ = 500 Pa, and
+#: its Davis equivalent (a scaled section) rounded likewise.
+PYRAMIDS = {
+    "UST": RoundedPyramid(Shifted(CRITERIA["UST"], 1e3), 500.0),
+    "UST_davis": RoundedPyramid(Shifted(Scaled(cr.UnifiedStrength(alpha1=4.171, alpha2=5.227, B=0.54), 0.8), 1e3), 500.0),
+}
+
+
+def near_tip_states(surface, n=300, seed=5):
+    """Trials a few δ from the tip of a rounded surface, in every sector: the points next to a footing edge."""
+    rng = np.random.default_rng(seed)
+    tip = -surface.attraction
+    p = tip + rng.uniform(-2.0, 6.0, n) * surface.delta
+    r = rng.uniform(0.0, 12.0, n) * surface.delta
+    return p[:, None] + r[:, None] * lode_direction(rng.uniform(-180.0, 180.0, n))
+
+
+def _central_differences(trial, surface, h):
+    fd = np.zeros((trial.shape[0], 3, 3))
+    for j in range(3):
+        plus, minus = trial.copy(), trial.copy()
+        plus[:, j] += h
+        minus[:, j] -= h
+        fd[:, :, j] = (return_map(plus, surface, ELASTIC_SOIL).stress
+                       - return_map(minus, surface, ELASTIC_SOIL).stress) / (2.0 * h[:, None])
+    return fd
+
+
+@pytest.mark.parametrize("name", list(PYRAMIDS))
+def test_rounded_pyramid_return(name):
+    # On the surface after return; faces and the kink both reached; the tangent is the derivative of
+    # the return at face, kink and near-tip states, and nowhere zero; no sampled surface point is closer.
+    surface = PYRAMIDS[name]
+    trial = np.concatenate([trial_states(600, seed=3), near_tip_states(surface)])
+    res = return_map(trial, surface, ELASTIC_SOIL, None)
+    plastic = res.kind != ELASTIC
+    scale = np.abs(trial).max(axis=1) + 1e3
+    F = surface.yield_function(res.stress)
+    assert np.max(np.abs(F[plastic]) / scale[plastic]) < 1e-12 and np.max(F / scale) < 1e-12
+    assert set(np.unique(res.kind[plastic])) == {FACE, EDGE}
+    near_tip = np.zeros(trial.shape[0], dtype=bool)
+    near_tip[600:] = True
+    idx = np.flatnonzero(plastic)
+    fd = _central_differences(trial[idx], surface, 1e-7 * np.abs(trial[idx]).max(axis=1))
+    err = np.abs(fd - res.tangent[idx]).max(axis=(1, 2)) / np.abs(fd).max(axis=(1, 2))
+    for kind in (FACE, EDGE):
+        for where in (near_tip[idx], ~near_tip[idx]):
+            sel = (res.kind[idx] == kind) & where
+            assert sel.sum() >= 20, (kind, sel.sum())
+            # a difference straddling a face/corner boundary is no derivative: 98 % within 1e-6
+            assert np.quantile(err[sel], 0.98) < 1e-6, (kind, np.sort(err[sel])[-5:])
+    assert np.all(np.abs(res.tangent[idx]).max(axis=(1, 2)) > 1e-3)
+    C = ELASTIC_SOIL.principal_compliance()
+    tip = -surface.attraction
+    for t, s in zip(trial[idx][::40], res.stress[idx][::40]):
+        P, TH = np.meshgrid(tip + np.geomspace(1e-3, max(t.mean() - tip, 0.0) + 4e5, 1200) - 1e-3,
+                            np.linspace(-180.0, 180.0, 1441))
+        X = P[..., None] + np.nan_to_num(np.asarray(surface.radius(P, TH)))[..., None] * lode_direction(TH)
+        d = np.einsum("...i,ij,...j->...", X - t, C, X - t)
+        assert (s - t) @ C @ (s - t) <= d.min() * (1 + 1e-6)
+
+
+@pytest.mark.parametrize("name", list(PYRAMIDS))
+def test_rounded_pyramid_commutes_with_permutations(name):
+    surface = PYRAMIDS[name]
+    trial = np.concatenate([trial_states(300, seed=4), near_tip_states(surface, 100, seed=6)])
+    a = return_map(trial, surface, ELASTIC_SOIL)
+    for perm in ([2, 0, 1], [1, 0, 2], [0, 2, 1]):
+        b = return_map(trial[:, perm], surface, ELASTIC_SOIL)
+        np.testing.assert_allclose(b.stress, a.stress[:, perm], rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(b.tangent, a.tangent[:, perm][:, :, perm], rtol=1e-9, atol=1e-9)
+
+
+def test_rounded_pyramid_tends_to_the_sharp_multi_surface_return():
+    # Two independent algorithms: the one-dimensional problem in p̃ with δ → 0 against the face
+    # Newton + meridian-line corner search of the sharp UST (faces, kink and meridian edges).
+    sharp = Shifted(CRITERIA["UST"], 1e3)
+    trial = trial_states(1500, seed=7)
+    a = return_map(trial, sharp, ELASTIC_SOIL)
+    b = return_map(trial, RoundedPyramid(sharp, 1e-6), ELASTIC_SOIL)
+    away = a.kind != APEX
+    assert np.sum(a.kind == EDGE) > 100 and np.sum(a.kind == FACE) > 100
+    np.testing.assert_allclose(b.stress[away], a.stress[away], rtol=0, atol=1e-9 * np.abs(trial).max())
+    np.testing.assert_array_equal(b.kind[away], a.kind[away])
+    # Where the sharp return took the apex, the rounded one is at it or on the surface just beside
+    # it and never farther from the trial (the meridian-line search clamps at the apex).
+    C = ELASTIC_SOIL.principal_compliance()
+    da = np.einsum("ni,ij,nj->n", a.stress - trial, C, a.stress - trial)
+    db = np.einsum("ni,ij,nj->n", b.stress - trial, C, b.stress - trial)
+    assert np.all(db[~away] <= da[~away] * (1 + 1e-9)) and np.sum(~away) > 20
+    assert np.all(np.abs(b.stress[~away] + 1e3) < 200.0)

@@ -24,14 +24,9 @@ NGAMMA = "self_weight_phi30_rough"
 NGAMMA_LEVEL = 2
 
 
-#: Cases whose own run does not reach its plateau yet (fem/README.md, "Known limitations"): the UST
-#: with B > 0 stalls on its kink; its --verify case reports that.
-OPEN = {"ust_general_surcharge": "UST with B > 0: the own run stalls on the kink (fem/README.md)"}
-
-
 @pytest.fixture(scope="module")
 def results():
-    return {r["name"]: r for r in run_cases(level=0, names=tuple(c.name for c in CASES if c.name not in OPEN))}
+    return {r["name"]: r for r in run_cases(level=0)}
 
 
 @pytest.fixture(scope="module")
@@ -39,8 +34,7 @@ def ngamma_fine():
     return run_cases(level=NGAMMA_LEVEL, names=(NGAMMA,))[0]
 
 
-@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.skip(reason=OPEN[c.name])) if c.name in OPEN else c
-                                  for c in CASES], ids=[c.name for c in CASES])
+@pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
 def test_case_within_tolerance(results, ngamma_fine, case):
     r = ngamma_fine if case.name == NGAMMA else results[case.name]
     assert KEYS <= set(r)
@@ -81,8 +75,7 @@ LODE_DEPENDENT = ["ve_seed_shape_surcharge", "ust_general_surcharge", "lade_dunc
                   "matsuoka_nakai_surcharge"]
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.skip(reason=OPEN[n])) if n in OPEN else n
-                                  for n in LODE_DEPENDENT])
+@pytest.mark.parametrize("name", LODE_DEPENDENT)
 def test_own_run_and_plane_strain_equivalent_agree(results, name):
     r = results[name]
     assert r["limit_reached"] and np.isfinite(r["equivalent_capacity"])
