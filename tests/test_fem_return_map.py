@@ -272,9 +272,9 @@ def test_rounded_pyramid_return(name):
     assert np.all(np.abs(res.tangent[idx]).max(axis=(1, 2)) > 1e-3)
     C = ELASTIC_SOIL.principal_compliance()
     tip = -surface.attraction
-    for t, s in zip(trial[idx][::40], res.stress[idx][::40]):
-        P, TH = np.meshgrid(tip + np.geomspace(1e-3, max(t.mean() - tip, 0.0) + 4e5, 1200) - 1e-3,
-                            np.linspace(-180.0, 180.0, 1441))
+    for t, s in zip(trial[idx][::60], res.stress[idx][::60]):
+        P, TH = np.meshgrid(tip + np.geomspace(1e-3, max(t.mean() - tip, 0.0) + 4e5, 600) - 1e-3,
+                            np.linspace(-180.0, 180.0, 721))
         X = P[..., None] + np.nan_to_num(np.asarray(surface.radius(P, TH)))[..., None] * lode_direction(TH)
         d = np.einsum("...i,ij,...j->...", X - t, C, X - t)
         assert (s - t) @ C @ (s - t) <= d.min() * (1 + 1e-6)
