@@ -2,16 +2,17 @@
 
 Reports per criterion: the bearing capacity from its own plateau (NaN and the reason if none), the
 plane-strain Mohr-Coulomb cross-check, own/check − 1, increments, cuts, Newton iterations and
-seconds of the own run, the CPU seconds of own run and cross-check together, and the load average
-when it started. The criteria are representative
+wall seconds of the own run, the CPU seconds of the own run and of its cross-check (each analysis
+timed alone, one after the other in this process, BLAS on one thread), and the load average when
+it started. The criteria are representative
 of a dense sand (φ_c = 35°, cohesionless); flow rule, weight, surcharge and roughness are chosen
 on the command line.
 
     python -m benchmarks.fem_criteria_footing [--level 2] [--dilatancy associated|DEG]
         [--gamma 18e3] [--surcharge 0] [--smooth] [--criteria MC,VE] [--tag TAG] [--out DIR] [--smoke]
 
-Goals: each own run ≤ 10 s on one core at the default level; own and check within 2 % in the
-associated cases. Writes fem_criteria_footing[_TAG].json in DIR (benchmarks/results). Shared
+Goals: each own run ≤ 10 s of CPU on one core at the default level (``own_run_goal_met``); own and
+check within 2 % in the associated cases. Writes fem_criteria_footing[_TAG].json in DIR (benchmarks/results). Shared
 machine: wall times of this run, with the load average beside them.
 """
 from __future__ import annotations
@@ -38,6 +39,14 @@ CRITERIA = {
 GOALS = {"own_run_seconds": 10.0, "associated_own_vs_check": 0.02}
 
 
+def _timed(fn, task, cpu: dict):
+    """``fn(task)``, adding its CPU seconds to ``cpu[kind]`` (task = (name, kind, ...))."""
+    start = time.process_time()
+    out = fn(task)
+    cpu[task[1]] = cpu.get(task[1], 0.0) + time.process_time() - start
+    return out
+
+
 def main(argv=None):
     parser = argument_parser(__doc__)
     parser.add_argument("--level", type=int, default=2)
@@ -54,7 +63,7 @@ def main(argv=None):
     dil = args.dilatancy if args.dilatancy == "associated" else float(args.dilatancy)
     rows = []
     print(f"{'criterion':<10}{'q_u kPa':>10}{'check kPa':>11}{'own/check-1':>13}{'s/B %':>8}{'incr.':>7}{'cuts':>6}"
-          f"{'Newton':>8}{'seconds':>9}{'cpu s':>7}{'load':>6}  end")
+          f"{'Newton':>8}{'seconds':>9}{'own cpu':>8}{'check':>7}{'load':>6}  end")
     for name in args.criteria.split(","):
         crit = CRITERIA[name]
         d = {"chosen": name, **crit.to_dict(), "elastic": {"E": 50e6, "nu": 0.25}}
@@ -62,7 +71,8 @@ def main(argv=None):
                                    surcharge=args.surcharge, rough=not args.smooth, max_settlement=max_settlement,
                                    dilatancy_sensitivity=())
         load, cpu = os.getloadavg()[0], time.process_time()
-        ds, _ = footing(settings, d)
+        task_cpu = {}
+        ds, _ = footing(settings, d, map_tasks=lambda fn, tasks: [_timed(fn, task, task_cpu) for task in tasks])
         cpu = time.process_time() - cpu
         one = ds.isel(criterion=0)
         own, check = float(one.bearing_capacity), float(one.equivalent_capacity)
@@ -75,12 +85,17 @@ def main(argv=None):
                "final_settlement_over_B": float(one.final_settlement) / settings.width,
                "increments": int(one.newton_iterations.count()) - 1, "step_cuts": int(one.step_cuts),
                "newton_iterations": int(one.total_newton_iterations), "seconds": float(one.wall_time),
-               "cpu_seconds_with_check": cpu,
+               "own_cpu_seconds": task_cpu["own"], "check_cpu_seconds": task_cpu.get("equivalent"),
+               "own_run_goal_met": task_cpu["own"] <= GOALS["own_run_seconds"], "cpu_seconds_with_check": cpu,
                "load_average": load, "elements": int(ds.elements), "dofs": int(ds.dofs)}
         rows.append(row)
+        check_cpu = "" if row["check_cpu_seconds"] is None else f"{row['check_cpu_seconds']:.1f}"
         print(f"{name:<10}{own / 1e3:>10.1f}{check / 1e3:>11.1f}{'' if ratio is None else f'{100 * ratio:+.2f} %':>13}"
               f"{100 * row['final_settlement_over_B']:>8.2f}{row['increments']:>7}{row['step_cuts']:>6}"
-              f"{row['newton_iterations']:>8}{row['seconds']:>9.1f}{cpu:>7.1f}{load:>6.1f}  {row['termination']}", flush=True)
+              f"{row['newton_iterations']:>8}{row['seconds']:>9.1f}{row['own_cpu_seconds']:>8.1f}{check_cpu:>7}"
+              f"{load:>6.1f}  {row['termination']}", flush=True)
+    met = [r["criterion"] for r in rows if r["own_run_goal_met"]]
+    print(f"own run <= {GOALS['own_run_seconds']:g} s CPU: {', '.join(met) or 'none'} of {len(rows)}")
     out = {"benchmark": "fem_criteria_footing", "level": args.level, "dilatancy": args.dilatancy, "gamma": args.gamma,
            "surcharge": args.surcharge, "rough": not args.smooth, "goals": GOALS,
            "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "blas_threads": BLAS_THREADS,

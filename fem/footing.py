@@ -64,8 +64,9 @@ class Stepping:
     """Load stepping, Newton control and the end of an analysis (see :func:`analyse_footing`)."""
 
     max_settlement: float = 0.1  #: -, largest settlement as a fraction of B
-    #: m, first settlement increment; None = ``max_settlement·B/500`` (2 mm for B = 2 m and 0.5:
-    #: about where the first yield starts, so the first step is not cut)
+    #: m, first settlement increment; None = the elastic settlement at which the footing pressure
+    #: equals ``q0`` + the surface's attraction (the strength of the ground beside the footing
+    #: edge, where the soil yields first), at most ``max_settlement·B/500``
     first_increment: float | None = None
     plateau_tolerance: float = 2e-3  #: -, secant-to-initial stiffness ratio that marks the plateau
     plateau_window: float = 2e-3  #: -, settlement (fraction of B) over which that secant is taken
@@ -243,6 +244,27 @@ def _on_plateau(settlement: list, pressure: list, k_initial: float, stepping: St
     return span >= window and (pressure[-1] - pressure[j]) / span < stepping.plateau_tolerance * k_initial
 
 
+def _first_increment(soil, problem, K, solver, free, footing_y, b) -> float:
+    """The elastic settlement (m) at which the footing pressure equals the strength scale of the
+    ground beside its edge, ``q0 + attraction``; infinite where that scale is not finite.
+
+    The soil at the footing edge yields at once; how far the first increment can go depends on
+    how strong the ground there is. A cohesionless soil with self-weight has only the apex shift
+    (a few hundred Pa), and its first 2 mm step stagnated at the edge and was halved four or five
+    times (measured at level 2: MC to 0.0625 mm, LD to 0.125 mm; 95 of MC's 367 residual
+    evaluations), where this settlement is 0.015 mm; with q0 = 10 kPa or c = 10 kPa (the
+    verification cases) it is 0.95 or 1.65 mm. The elastic solve is the first predictor's
+    factorisation, kept by ``solver`` for it.
+    """
+    strength = problem.surcharge + soil.criterion.attraction
+    if not (np.isfinite(strength) and strength > 0.0):
+        return np.inf
+    du = np.where(footing_y, -1.0, 0.0)
+    du[free] = solver.solve(K, -(K @ du)[free], start=True)
+    stiffness = -(K @ du)[footing_y].sum() / b  # Pa per m of settlement (the pressure of footing_pressure)
+    return strength / stiffness if np.isfinite(stiffness) and stiffness > 0.0 else np.inf
+
+
 def _next_step(step: float, iterations: int, delta_max: float) -> float:
     """Grow the step after an easy increment, shrink it after a hard one; at most 1/8 of the path."""
     if iterations <= 6:
@@ -308,14 +330,16 @@ def analyse_footing(soil: SoilModel, problem: FootingProblem | None = None, step
     iterations, histories = [], []
     cuts = accepted = failures = attempts = 0
     delta_max = stepping.max_settlement * width
-    step = stepping.first_increment if stepping.first_increment is not None else delta_max / 500.0
-    step_floor = delta_max * 1e-6
+    solver = FreeBlockSolver(free)  # one ordering for every factorisation of the analysis
+    if stepping.first_increment is not None:
+        step = stepping.first_increment
+    else:
+        step = min(delta_max / 500.0, _first_increment(soil, problem, K, solver, free, footing_y, b))
+    step_floor = min(delta_max * 1e-6, 1e-3 * step)
     k_initial = None
     limit_reached = stalled = False
     direction = np.where(footing_y, -1.0, 0.0)
     reached = [0.0]  # settlement after each attempt
-
-    solver = FreeBlockSolver(free)  # one ordering for every factorisation of the analysis
 
     def out_of_balance(state):
         return stepping.out_of_balance * abs(state[2][footing_y].sum())
