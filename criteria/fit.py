@@ -327,8 +327,8 @@ def fit_criterion(name: str, points: FailurePoints, *, fit_cohesion: bool = Fals
         except (CriterionParameterError, ValueError):
             return np.full(points.n, REFUSED_RESIDUAL)
 
-    def solve(x0):
-        return least_squares(fun, x0, bounds=(lower, upper), method="dogbox", jac="2-point", x_scale="jac",
+    def solve(x0, method="dogbox"):
+        return least_squares(fun, x0, bounds=(lower, upper), method=method, jac="2-point", x_scale="jac",
                              ftol=1e-12, xtol=1e-12, gtol=1e-12, max_nfev=1000)
 
     best = None
@@ -346,6 +346,11 @@ def fit_criterion(name: str, points: FailurePoints, *, fit_cohesion: bool = Fals
         if again.cost >= best.cost * (1.0 - 1e-9):
             break
         best = again
+    # and where the optimum lies on a bound (VE at its convexity limit), dogbox's active-set steps
+    # can stall short of it while the interior-reflective method reaches it
+    polished = solve(best.x, "trf")
+    if polished.cost < best.cost:
+        best = polished
     crit = build(best.x)
     fixed = dict([FIXED_SHAPE[name]]) if fixed_shape else {}
     return FitResult(criterion=crit, method="least_squares", residuals=relative_residuals(crit, points), n_fitted=k,

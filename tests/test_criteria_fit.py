@@ -3,9 +3,9 @@ import pytest
 
 import criteria as C
 from criteria import invariants as inv
-from criteria.errors import InsufficientPointsError
-from criteria.fit import (FitError, fit_all, fit_criterion, fit_ust_reference, relative_residuals,
-                          select_criterion)
+from criteria.errors import CriterionParameterError, InsufficientPointsError
+from criteria.fit import (FitError, fit_all, fit_criterion, fit_ust_reference, parametrisation,
+                          relative_residuals, select_criterion)
 from criteria.points import FailurePoints
 
 
@@ -68,8 +68,28 @@ def test_ust_reference_needs_both_corners():
         fit_ust_reference(pts)
 
 
+def _ve_grid_optimum(points, steps=61):
+    """Brute-force oracle: the least RMS relative error of VE over a (n, t) grid of its whole
+    parameter box, with the scale α solved exactly (r is proportional to α, so the relative
+    residual is α·g − 1 and the best α is Σg/Σg²). A grid can only miss the optimum, never beat it."""
+    m = parametrisation("VE")
+    best = np.inf
+    for n in np.linspace(m.lower[1], m.upper[1], steps):
+        for t in np.linspace(m.lower[2], m.upper[2], steps):
+            try:
+                g = relative_residuals(m.build(np.array([1.0, n, t]), 0.0), points) + 1.0
+            except (CriterionParameterError, ValueError):
+                continue
+            alpha = np.clip(g.sum() / (g * g).sum(), m.lower[0], m.upper[0])
+            best = min(best, float(np.sqrt(np.mean((alpha * g - 1.0) ** 2))))
+    return best
+
+
 def test_asymmetric_data_both_ways():
-    """Extension friction angle below or above compression: UST and VE fit both equally well."""
+    """Extension friction angle below or above compression: UST and VE recover both corner
+    angles, UST fits both equally well, and VE reaches its global optimum in both (for 38°/32° that
+    optimum lies on VE's convexity limit, so VE's error there is about twice the other's: the
+    shape's limit, not the fit's)."""
     theta = np.linspace(-30, 30, 13)
     w = (theta + 30) / 60
     rng = np.random.default_rng(4)
@@ -87,9 +107,10 @@ def test_asymmetric_data_both_ways():
             fc, fe = res.criterion.friction_angle(-30.0), res.criterion.friction_angle(30.0)
             assert (fe < fc) == (phi_e < phi_c), name
             assert fc == pytest.approx(phi_c, abs=1.5) and fe == pytest.approx(phi_e, abs=1.5), name
-    for name in ("UST", "VE"):
-        a, b = rms[name, True], rms[name, False]
-        assert max(a, b) < 0.02 and max(a, b) / min(a, b) < 2.0, (name, a, b)
+        assert rms["VE", phi_c > phi_e] <= _ve_grid_optimum(pts) * (1 + 1e-9)
+    a, b = rms["UST", True], rms["UST", False]
+    assert max(a, b) < 0.02 and max(a, b) / min(a, b) < 2.0, (a, b)
+    assert max(rms["VE", True], rms["VE", False]) < 0.02
 
 
 def test_ve_fit_stays_in_convex_region():
