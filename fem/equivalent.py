@@ -347,12 +347,20 @@ class RoundedPyramid(_HyperbolicApex):
 
 
 def _sin_phi_at(criterion, theta_deg):
-    """Mohr-Coulomb sin φ = (σ1 − σ3)/(σ1 + σ3 + 2a) of the surface point at Lode angle θ (deg)."""
+    """Mohr-Coulomb sin φ = (σ1 − σ3)/(σ1 + σ3 + 2a) of the surface point at Lode angle θ (deg).
+
+    1 (φ = 90°) where that point has σ3 at or beyond the apex (σ3 + a ≤ 0): a wide section, e.g. a
+    Drucker-Prager cone matched in compression at φ_c ≳ 37°, reaches tension near extension, and
+    σ1/σ3 is unbounded there.
+    """
     p = 1e5
     s = principal_stresses(np.full(np.shape(theta_deg), p), theta_deg,
                            r=np.asarray(criterion.radius(p, theta_deg), dtype=float))
     a = criterion.attraction
-    return (s[..., 0] - s[..., 2]) / (s[..., 0] + s[..., 2] + 2.0 * a)
+    beyond = s[..., 2] + a <= 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        value = (s[..., 0] - s[..., 2]) / (s[..., 0] + s[..., 2] + 2.0 * a)
+    return np.where(beyond, 1.0, value)
 
 
 def potential_lode_angle(dilatancy_deg: float) -> float:

@@ -81,14 +81,22 @@ def test_shifted_and_scaled_surfaces(crit):
         np.testing.assert_allclose(scaled.hessian(s), fd2, rtol=1e-5, atol=1e-12)
 
 
-@pytest.mark.parametrize("crit", [VE, UST, cr.MohrCoulomb(phi_deg=40.0)], ids=["VE", "UST", "MC"])
+#: a Drucker-Prager cone matched in compression at 37.8° (the comparison cone the stage derives for
+#: the Chende UST, α1 = 4.171) reaches tension near extension: its associated plane-strain angle is 90°
+WIDE_DP = cr.DruckerPrager.matched(phi_deg=37.8, variant="compression")
+
+
+@pytest.mark.parametrize("crit", [VE, UST, cr.MohrCoulomb(phi_deg=40.0), WIDE_DP], ids=["VE", "UST", "MC", "wide_DP"])
 def test_davis_equivalent_has_the_davis_angle_in_plane_strain(crit):
     eq = davis_equivalent(crit, 5.0)
     assert 0.0 < eq.factor < 1.0
     assert eq.phi_davis_deg == pytest.approx(davis_angle(eq.phi_in_plane_deg, 5.0))
     assert plane_strain_friction_angle(eq.criterion)[0] == pytest.approx(eq.phi_davis_deg, abs=1e-6)
-    same = davis_equivalent(crit, eq.phi_in_plane_deg + 1.0)  # ψ ≥ φ: nothing to reduce
-    assert same.factor == 1.0 and same.criterion is crit
+    if crit is WIDE_DP:
+        assert plane_strain_friction_angle(crit)[0] == 90.0
+    else:
+        same = davis_equivalent(crit, eq.phi_in_plane_deg + 1.0)  # ψ ≥ φ: nothing to reduce
+        assert same.factor == 1.0 and same.criterion is crit
 
 
 def test_apex_shift_rule():
