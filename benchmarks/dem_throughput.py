@@ -8,13 +8,15 @@ Writes ``dem_throughput[_TAG].json`` in DIR (``benchmarks/results``).
 The full engine is timed, as the apparatus runs it: chunks of 1000 steps of ``advance`` with all
 six walls servo-controlled at p0 and energy bookkeeping every 100 steps, each chunk followed by
 ``measure`` (wall stresses, Love-Weber tensor, porosity, coordination, unbalanced force).
-Printed and written: particle-steps/s, contact-steps/s, s/step, peak memory, contacts per
+Printed and written: particle-steps/s (per wall-clock and per CPU second: on a shared machine the
+CPU time is the steadier figure), contact-steps/s, s/step, peak memory, contacts per
 particle, first-call compile time with an empty Numba cache (a fresh process; wall and CPU time,
 the CPU time being the figure that does not depend on what else the machine runs) and the load
 time from the cache; for several thread counts the speed-up, measured in the same run (the thread
 counts alternate, best of ``--repeats``). With ``--vs-yade`` the same scene (same packing, contact
-law, damping, dt, servo walls at p0) runs in Yade single-threaded and the ratio is printed; without
-a ``yade`` executable that part is skipped and the JSON says so.
+law, damping, dt, servo walls at p0) runs in Yade single-threaded after each repeat of ours, so
+that the two alternate, and the ratios of the best of each (wall and CPU time) are printed;
+without a ``yade`` executable that part is skipped and the JSON says so.
 
 The sample is built once per (N, seed) and cached in the temporary directory.
 """
@@ -109,6 +111,7 @@ def time_engine(state, steps: int, threads: int, order: str = "cell") -> dict:
     rebuilds0 = s.rebuilds
     contacts = []
     t0 = time.perf_counter()
+    c0 = time.process_time()
     done = 0
     while done < steps:
         k = min(CHUNK, steps - done)
@@ -117,9 +120,10 @@ def time_engine(state, steps: int, threads: int, order: str = "cell") -> dict:
         contacts.append(int(touching(s).sum()))
         done += k
     elapsed = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     n = s.n
-    return dict(threads=threads, order=order, seconds=elapsed, s_per_step=elapsed / steps,
-                particle_steps_per_s=n * steps / elapsed,
+    return dict(threads=threads, order=order, seconds=elapsed, cpu_seconds=cpu, s_per_step=elapsed / steps,
+                particle_steps_per_s=n * steps / elapsed, particle_steps_per_cpu_s=n * steps / cpu,
                 contact_steps_per_s=float(np.mean(contacts)) * steps / elapsed,
                 rebuilds=s.rebuilds - rebuilds0, candidate_pairs=int(len(s.pair_i)),
                 mean_stress=float(m.axis_stress.mean()), unbalanced=m.unbalanced)
@@ -212,9 +216,14 @@ def run_one(n: int, args) -> dict:
         args.no_compile_probe = True  # once per run
     orders = str(args.order).split(",")
     runs = {t: [] for t in threads}
-    for _ in range(args.repeats):
+    yade_runs = []
+    ysteps = args.yade_steps or max(steps // 4, 500)
+    for _ in range(args.repeats):  # ours and Yade alternate: the ratio comes from one stretch of load
         for t in threads:
             runs[t].append(time_engine(state, steps, t, orders[0]))
+        if args.vs_yade:
+            with tempfile.TemporaryDirectory() as work:
+                yade_runs.append(run_yade(state, ysteps, min(1000, ysteps), Path(work)))
     best = {t: max(r, key=lambda x: x["particle_steps_per_s"]) for t, r in runs.items()}
     if len(orders) > 1:
         other = [time_engine(state, steps, threads[0], o) for o in orders[1:]]
@@ -222,6 +231,8 @@ def run_one(n: int, args) -> dict:
         for o in other:
             print(f"  {o['order']} row order: {o['particle_steps_per_s']:.3e} particle-steps/s "
                   f"({o['particle_steps_per_s'] / best[threads[0]]['particle_steps_per_s']:.2f}x of the cell order)")
+    for t, r in runs.items():  # best CPU time, which may come from another repeat than the best wall time
+        best[t] = dict(best[t], particle_steps_per_cpu_s=max(x["particle_steps_per_cpu_s"] for x in r))
     result["engine"] = [best[t] for t in threads]
     result["engine_all_repeats"] = {str(t): r for t, r in runs.items()}
     if 1 in best and len(best) > 1:
@@ -232,11 +243,16 @@ def run_one(n: int, args) -> dict:
     result["contacts_per_particle"] = coordination_number(state)
 
     if args.vs_yade:
-        ysteps = args.yade_steps or max(steps // 4, 500)
-        with tempfile.TemporaryDirectory() as work:
-            result["yade"] = run_yade(state, ysteps, min(1000, ysteps), Path(work))
+        timed = [y for y in yade_runs if "particle_steps_per_s" in y]
+        result["yade"] = max(timed, key=lambda y: y["particle_steps_per_s"]) if timed else yade_runs[0]
+        if timed and "particle_steps_per_cpu_s" in timed[0]:
+            result["yade"]["particle_steps_per_cpu_s"] = max(y["particle_steps_per_cpu_s"] for y in timed)
+        result["yade_all_repeats"] = yade_runs
         if "particle_steps_per_s" in result["yade"] and 1 in best:
             result["ratio_vs_yade_1thread"] = best[1]["particle_steps_per_s"] / result["yade"]["particle_steps_per_s"]
+            if "particle_steps_per_cpu_s" in result["yade"]:
+                result["ratio_vs_yade_1thread_cpu"] = (best[1]["particle_steps_per_cpu_s"]
+                                                       / result["yade"]["particle_steps_per_cpu_s"])
 
     print(f"DEM throughput, N = {state.n}, {steps} steps, dt = {state.dt:.3e} s "
           f"(load average {result['machine']['load_average'][0]:.2f}; machine shared)")
@@ -249,7 +265,8 @@ def run_one(n: int, args) -> dict:
               f"{c['cold'].get('first_call_cpu_s', float('nan')):.1f} s), {c['cached']['first_call_s']:.2f} s from "
               f"the cache; import {c['cached']['import_s']:.2f} s")
     for r in result["engine"]:
-        print(f"  {r['threads']} thread(s): {r['particle_steps_per_s']:.3e} particle-steps/s, "
+        print(f"  {r['threads']} thread(s): {r['particle_steps_per_s']:.3e} particle-steps/s "
+              f"({r['particle_steps_per_cpu_s']:.3e} per CPU second), "
               f"{r['contact_steps_per_s']:.3e} contact-steps/s, {r['s_per_step'] * 1e6:.1f} us/step, "
               f"{r['rebuilds']} rebuilds")
     for t, v in result.get("thread_speedup", {}).items():
@@ -259,8 +276,10 @@ def run_one(n: int, args) -> dict:
         y = result["yade"]
         if "particle_steps_per_s" in y:
             print(f"  Yade ({y.get('version', '')}, {y['threads']} thread): {y['particle_steps_per_s']:.3e} "
-                  f"particle-steps/s, contacts/particle {y['contacts_per_particle']:.3f}; "
-                  f"ratio (ours, 1 thread / Yade) = {result.get('ratio_vs_yade_1thread', float('nan')):.2f}")
+                  f"particle-steps/s ({y.get('particle_steps_per_cpu_s', float('nan')):.3e} per CPU second), "
+                  f"contacts/particle {y['contacts_per_particle']:.3f}; ratio (ours, 1 thread / Yade) = "
+                  f"{result.get('ratio_vs_yade_1thread', float('nan')):.2f} in wall time, "
+                  f"{result.get('ratio_vs_yade_1thread_cpu', float('nan')):.2f} in CPU time")
         else:
             print("  Yade:", y.get("error"), y.get("stderr", "")[-500:])
     return result

@@ -2,10 +2,19 @@
 
 Every compiled function of ``dem/`` is decorated with :func:`jit` (serial) or :func:`pjit`
 (``prange`` loops). Both cache the machine code on disk (``cache=True``) and compile lazily, on
-the first call, so importing any ``dem`` module compiles nothing. ``fastmath`` stays off: the tests
-compare the compiled kernels with their un-jitted ``.py_func`` oracles and with analytical
-solutions to round-off, and the contact law is bound by square roots and divisions that fastmath
-would not remove.
+the first call, so importing any ``dem`` module compiles nothing.
+
+``fastmath`` is off except one flag in the two loops that are the step, over the pairs and over
+the particles (:data:`FMA`): ``contract``, which lets LLVM fuse a product and a sum into one
+fused multiply-add, rounded once instead of twice. Those loops are bound by floating-point
+throughput, not by memory, and the fusion takes out an eighth of the pair loop's instructions
+(``docs/performance.md``). Results change at round-off (each fused operation is the more
+accurate one) but stay deterministic and independent of the thread count; on a CPU without FMA
+the compiler does not fuse, so the last bits of a trajectory may differ between machines. The
+other flags are not used: ``nnan`` and ``ninf`` would let LLVM drop the tests that stop a run that
+blew up, ``nsz`` with them measured no faster, and ``reassoc`` would let the compiler reorder sums,
+so that the result would depend on its choices. The neighbour search stays unfused, so that it
+agrees with its brute-force oracle on the cut-off to the last bit.
 
 The threading layer is OpenMP when Numba has it: a time step is a few short ``prange`` loops,
 and a parallel region costs less to start in OpenMP than in the TBB and workqueue layers. Idle
@@ -74,6 +83,8 @@ if CACHE_DIR is None:
 
 #: Options shared by every compiled function of the engine.
 OPTIONS = dict(cache=CACHE_DIR is not None, nogil=True, fastmath=False, error_model="numpy")
+#: ``fastmath`` of the pair and particle loops: products and sums fused into FMAs, nothing else
+FMA = {"contract"}
 
 try:  # prefer OpenMP; Numba falls back on its own if the layer cannot be loaded
     from numba.np.ufunc import omppool  # noqa: F401

@@ -62,10 +62,13 @@ O.dt = scene["dt"]
 O.run(scene["warmup_steps"], True)
 n = len(spheres)
 t0 = time.perf_counter()
+c0 = time.process_time()
 O.run(scene["steps"], True)
 elapsed = time.perf_counter() - t0
+cpu = time.process_time() - c0
 contacts = sum(1 for i in O.interactions if i.isReal and i.id1 >= len(wall_ids) and i.id2 >= len(wall_ids))
 result = dict(n=n, steps=scene["steps"], seconds=elapsed, particle_steps_per_s=n * scene["steps"] / elapsed,
+              cpu_seconds=cpu, particle_steps_per_cpu_s=n * scene["steps"] / cpu,
               contacts_per_particle=2.0 * contacts / n, mean_stress=triax.meanStress, threads=O.numThreads)
 with open(result_file, "w") as f:
     json.dump(result, f)
