@@ -612,22 +612,39 @@ def _xi(C, dlam, H):
     return Xi
 
 
-def _meridian_point(ts, C, geometry, theta, scale):
-    """Closest point (C-norm) on the straight meridian at Lode angle θ; (point, p, line data)."""
+def _meridian_point(ts, C, geometry, theta, scale, clamp=True):
+    """Closest point (C-norm) on the straight meridian at Lode angle θ; (point, p, line data);
+    ``clamp=False``: on the whole line, beyond the apex too."""
     r0, r1 = geometry.meridian(theta)
     e = lode_direction(theta)
     x0 = r0[:, None] * e
     tdir = 1.0 + r1[:, None] * e
     Ct = np.einsum("ij,nj->ni", C, tdir)
     p = np.einsum("ni,ni->n", Ct, ts - x0) / np.einsum("ni,ni->n", Ct, tdir)
-    if np.isfinite(geometry.apex):
+    if clamp and np.isfinite(geometry.apex):
         p = np.maximum(p, geometry.apex)
     x = x0 + p[:, None] * tdir
     return x, p, tdir, Ct
 
 
-def _corner_projection(ts, C, geometry, scale, elasticity, iterations=60):
-    """Minimise the C-distance over meridian lines (golden section in θ), for corner points."""
+def _apex_for_every_meridian(ts, C, geometry, scale):
+    """(N,) bool: sorted trials whose closest point on every meridian line is the apex, for a
+    polygonal section (all False for any other, or a cylinder)."""
+    from fem.equivalent import section_corners
+
+    corners = section_corners(geometry.criterion) if np.isfinite(geometry.apex) else None
+    if not corners:
+        return np.zeros(ts.shape[0], dtype=bool)
+    below = np.ones(ts.shape[0], dtype=bool)
+    for theta in corners:
+        _, p, _, _ = _meridian_point(ts, C, geometry, np.full(ts.shape[0], float(theta)), scale, clamp=False)
+        below &= p <= geometry.apex
+    return below
+
+
+def _corner_projection(ts, C, geometry, scale, elasticity, iterations=60, apex_test=True):
+    """Minimise the C-distance over meridian lines (golden section in θ), for corner points;
+    ``apex_test=False`` searches the apex points too (the oracle of the test)."""
     def distance(theta):
         x, *_ = _meridian_point(ts, C, geometry, theta, scale)
         dx = x - ts
@@ -635,15 +652,22 @@ def _corner_projection(ts, C, geometry, scale, elasticity, iterations=60):
 
     n = ts.shape[0]
     theta = np.full(n, np.nan)
-    # Most corner points of MC-like surfaces sit on a meridian edge: the distance grows from the
-    # edge into the sector. Test both edges first; search only the rest.
+    # A polygonal section (MC, UST) is straight between its corners, so each face's meridian rays
+    # are positive combinations of the two corner rays beside it: a trial whose projection onto
+    # every corner's meridian falls below the apex projects onto the apex from every θ. Those
+    # points (384 of the 442 searched in MC's own footing run at level 0: the ground beside the
+    # footing) need no search.
+    at_apex = _apex_for_every_meridian(ts, C, geometry, scale) if apex_test else np.zeros(n, dtype=bool)
+    theta[at_apex] = -30.0
+    # Most other corner points of MC-like surfaces sit on a meridian edge: the distance grows from
+    # the edge into the sector. Test both edges first; search only the rest.
     h = 1e-5
     f_c, f_c_in = distance(np.full(n, -30.0)), distance(np.full(n, -30.0 + h))
     f_e, f_e_in = distance(np.full(n, 30.0)), distance(np.full(n, 30.0 - h))
-    at_c = (f_c < f_c_in) & (f_c <= f_e)
-    at_e = (f_e < f_e_in) & (f_e < f_c) & ~at_c
+    at_c = (f_c < f_c_in) & (f_c <= f_e) & ~at_apex
+    at_e = (f_e < f_e_in) & (f_e < f_c) & ~at_c & ~at_apex
     theta[at_c], theta[at_e] = -30.0, 30.0
-    search = np.flatnonzero(~(at_c | at_e))
+    search = np.flatnonzero(~(at_c | at_e | at_apex))
     if search.size:
         theta[search] = _golden_theta(ts[search], C, geometry, scale[search], iterations)
     x, p, tdir, Ct = _meridian_point(ts, C, geometry, theta, scale)

@@ -124,6 +124,28 @@ def test_corners_and_apex_are_reached():
     np.testing.assert_allclose(out.stress, -mcc.attraction, rtol=1e-12)
 
 
+@pytest.mark.parametrize("name", ["MC", "MC_c", "UST", "UST_shifted"])
+def test_apex_points_skip_the_corner_search_with_the_same_result(name):
+    """The apex test of a polygonal section marks only points the full search also sends to the
+    apex: stresses, tangents and kinds equal to the search over every point, bit for bit."""
+    from fem.return_map import _corner_projection, _meridian_point
+
+    surface = Shifted(CRITERIA["UST"], 500.0) if name == "UST_shifted" else CRITERIA[name]
+    geometry = SurfaceGeometry.of(surface)
+    C = ELASTIC_SOIL.principal_compliance()
+    # trials all around the apex, half of them past it in tension
+    ts = -np.sort(-(trial_states(n=600, p0=2e4, seed=4) - 1.2e4 + geometry.apex), axis=1)
+    scale = np.abs(ts).max(axis=1) + abs(geometry.apex)
+    fast = _corner_projection(ts, C, geometry, scale, ELASTIC_SOIL)
+    full = _corner_projection(ts, C, geometry, scale, ELASTIC_SOIL, apex_test=False)
+    for a, b in zip(fast[:3], full[:3]):
+        np.testing.assert_array_equal(a, b)
+    assert np.count_nonzero(fast[2] == APEX) > 30  # the sample reaches the apex region
+    # and the test is not vacuous: points just inside a face's apex cone are not taken for apex
+    _, p, _, _ = _meridian_point(ts, C, geometry, np.zeros(len(ts)), scale, clamp=False)
+    assert np.any((p > geometry.apex) & (full[2] == EDGE))
+
+
 def test_edge_points_have_two_equal_principal_stresses():
     res = return_map(trial_states(), CRITERIA["MC"], ELASTIC_SOIL, None)
     s = -np.sort(-res.stress[res.kind == EDGE], axis=1)
