@@ -308,13 +308,14 @@ def fem_criteria_footing(results: Path) -> str:
                  "—" if r["own_over_equivalent_minus_1"] is None else _signed(100 * r["own_over_equivalent_minus_1"]) + " %",
                  r["termination"], f"{r['plane_strain_friction_angle']:.2f}", f"{100 * r['final_settlement_over_B']:.2f}",
                  f"{r['increments']}", f"{r['step_cuts']}", f"{r['newton_iterations']}", f"{r['seconds']:.1f}",
-                 f"{r['cpu_seconds_with_check']:.1f}", f"{r['load_average']:.1f}"] for r in d["rows"]]
+                 f"{r['own_cpu_seconds']:.1f}", "—" if r["check_cpu_seconds"] is None else f"{r['check_cpu_seconds']:.1f}",
+                 f"{r['load_average']:.1f}"] for r in d["rows"]]
         out.append(f"`{path.name}`: dilatancy {d['dilatancy']}, mesh level {d['level']}, γ = {d['gamma'] / 1e3:g} kN/m³, "
                    f"surcharge {d['surcharge']:g} Pa, {'rough' if d['rough'] else 'smooth'}; {d['rows'][0]['elements']} "
                    "elements.\n\n"
                    + _table(["criterion", "parameters", "q_u own, kPa", "MC cross-check, kPa", "own/check − 1",
                              "own run ended", "plane-strain φ, °", "s/B at end, %", "increments", "cuts",
-                             "Newton iterations", "seconds", "CPU s (own + check)", "load"], rows))
+                             "Newton iterations", "seconds", "CPU s own run", "CPU s check", "load"], rows))
     return "\n".join(out)
 
 

@@ -25,8 +25,8 @@ from fem.settings import FootingSettings
 from fem.verify import CASES, run_case
 
 #: Verification cases whose own run does not reach a plateau yet (fem/README.md, "Known
-#: limitations"): at the default level the UST's stall costs more than the rest of the study.
-OPEN = {"ust_general_surcharge": "UST with B > 0: the own run stalls on its kink"}
+#: limitations"), skipped by default with the reason: a stall costs more than the rest of the study.
+OPEN: dict[str, str] = {}
 
 
 def main(argv=None):
