@@ -212,24 +212,24 @@ def _integrate(p, particles, damping, dt):
     """Damped leapfrog step of free particle p from its ``force`` and ``torque``: new v, x, ω.
     Returns the damping dissipation (J), Σ v_mid² and Σ ω_mid² of the step."""
     pos, vel, angvel, _, _, _, inv_mass, inv_inertia, force, torque = particles
+    # loops over the axes (unrolled by LLVM): one inlined copy of the kick to compile, not six
     im = inv_mass[p]
-    vx, ax_d, ex = _damped_kick(force[p, 0], vel[p, 0], im, damping, dt)
-    vy, ay_d, ey = _damped_kick(force[p, 1], vel[p, 1], im, damping, dt)
-    vz, az_d, ez = _damped_kick(force[p, 2], vel[p, 2], im, damping, dt)
-    vel[p, 0] = vx
-    vel[p, 1] = vy
-    vel[p, 2] = vz
-    pos[p, 0] += dt * vx
-    pos[p, 1] += dt * vy
-    pos[p, 2] += dt * vz
+    damp = 0.0
+    v2 = 0.0
+    for a in range(3):
+        v, d, e = _damped_kick(force[p, a], vel[p, a], im, damping, dt)
+        vel[p, a] = v
+        pos[p, a] += dt * v
+        damp += d
+        v2 += e
     ii = inv_inertia[p]
-    wx, bx_d, rx = _damped_kick(torque[p, 0], angvel[p, 0], ii, damping, dt)
-    wy, by_d, ry = _damped_kick(torque[p, 1], angvel[p, 1], ii, damping, dt)
-    wz, bz_d, rz = _damped_kick(torque[p, 2], angvel[p, 2], ii, damping, dt)
-    angvel[p, 0] = wx
-    angvel[p, 1] = wy
-    angvel[p, 2] = wz
-    return ax_d + ay_d + az_d + bx_d + by_d + bz_d, ex + ey + ez, rx + ry + rz
+    w2 = 0.0
+    for a in range(3):
+        w, d, e = _damped_kick(torque[p, a], angvel[p, a], ii, damping, dt)
+        angvel[p, a] = w
+        damp += d
+        w2 += e
+    return damp, v2, w2
 
 
 @jit(inline="always")
@@ -251,15 +251,13 @@ def _move_particle(p, particles, verlet, wall_pos, law, damping, dt, growth, sum
     velocity). Returns the damping dissipation, and with ``do_energy`` the translational and
     rotational kinetic energy (J)."""
     pos, vel, _, radius, mass, inertia, inv_mass, _, force, torque = particles
-    fx, fy, fz, tx, ty, tz = _gather(p, verlet)
+    ft = _gather(p, verlet)
     r = radius[p]
     yw = law[WALL_YOUNG]
-    force[p, 0] = _plus_walls(fx, pos[p, 0], r, wall_pos[0], wall_pos[1], yw, 0, sums, c, do_energy)
-    force[p, 1] = _plus_walls(fy, pos[p, 1], r, wall_pos[2], wall_pos[3], yw, 1, sums, c, do_energy)
-    force[p, 2] = _plus_walls(fz, pos[p, 2], r, wall_pos[4], wall_pos[5], yw, 2, sums, c, do_energy)
-    torque[p, 0] = tx
-    torque[p, 1] = ty
-    torque[p, 2] = tz
+    for a in range(3):
+        force[p, a] = _plus_walls(ft[a], pos[p, a], r, wall_pos[2 * a], wall_pos[2 * a + 1], yw, a, sums, c,
+                                  do_energy)
+        torque[p, a] = ft[3 + a]
     damp = 0.0
     ke_t = 0.0
     ke_r = 0.0
