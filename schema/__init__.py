@@ -320,14 +320,14 @@ FOOTING_SENSITIVITY = frozenset(name for name in FOOTING if name.startswith("sen
 #: Every variable of the calibration's search dataset. ``evaluation`` is one evaluated parameter
 #: set (the mean over its sample seeds), ``parameter`` the five calibrated quantities,
 #: ``free_parameter`` those the search varied, ``curve`` the lab curves, ``grid`` each curve's
-#: axial-strain grid, ``term`` the misfit's terms (the curves, then the void ratio if targeted).
+#: axial-strain grid, ``term`` the misfit's terms (one per curve).
 #: Parameter values are in SI units except the angles, in degrees ("mixed" below).
 CALIBRATION_SEARCH: dict[str, Variable] = _declare(
     Variable("value", ("evaluation", "parameter"), "mixed", "parameter value (Pa for young, degrees for the angles)"),
     Variable("unit_point", ("evaluation", "free_parameter"), "1", "point of the prior box mapped to the unit cube"),
     Variable("misfit", ("evaluation",), "1", "mean of the per-curve misfits"),
     Variable("curve_misfit", ("evaluation", "term"), "1",
-             "mean squared normalised residual of q plus that of eps_v (void ratio: squared residual over tolerance)"),
+             "mean squared normalised residual of q plus that of eps_v"),
     Variable("role", ("evaluation",), "1", "design, refine-k, calibrated, noise-group-g"),
     Variable("sample_seed", ("evaluation",), "1",
              "first of the evaluation's seeds_per_evaluation consecutive sample seeds", "int64"),
