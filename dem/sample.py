@@ -78,9 +78,12 @@ FAR_UNBALANCED = 5e-2
 _PREPARED: dict = {}
 #: overshoots below the target's tolerance the controller undoes before it gives up
 MAX_OVERSHOOTS = 4
-#: the controller stops at the first settled e below target + this × void_ratio_tolerance: typical
-#: steps of e per friction step are a fifth of the tolerance, so it lands near the target, while an
-#: avalanche has the whole tolerance below the target before it overshoots
+#: the controller stops at the first settled e below target + this × void_ratio_tolerance: most
+#: steps of e per friction step (5e-4 to 3e-3 at N = 500) are below the default tolerance, so it
+#: lands near the target, while an avalanche has one and a half tolerances below it before it
+#: overshoots. After an overshoot the stop is the window's top (N = 1000, seed 14, target 0.87 ±
+#: 0.005: five avalanches from below 0.8725 ended under 0.865; stopping at 0.875 after the first,
+#: e = 0.8746)
 STOP_TOLERANCE = 0.5
 
 
@@ -201,12 +204,15 @@ def compact_to_void_ratio(state, law: ContactLaw, settings: SampleSettings, p: f
     :data:`SETTLED_STRESS`·p, unbalanced-force ratio below :data:`SETTLED_UNBALANCED`, or
     :data:`FAR_UNBALANCED` while e is more than :data:`NEAR_TOLERANCES` tolerances above the
     target) with e above the target, the friction is multiplied by :data:`FRICTION_DECREMENT`
-    (:data:`FAR_DECREMENT` while far): lower friction, denser packing. The first settled e at or
-    below the target ends it. Lowering the friction releases avalanches (at N = 500 a step of the
-    void ratio of up to 0.02, ``dem/README.md``); one that overshoots below the target by more than
-    ``void_ratio_tolerance`` is undone: back to the packing of the check before, and on with friction
-    steps half as large in the logarithm, at most :data:`MAX_OVERSHOOTS` times. The friction is
-    left at the value reached: the caller restores the material's and consolidates.
+    (:data:`FAR_DECREMENT` while far): lower friction, denser packing; until the packing first
+    settles the wall speed limit is :data:`FAR_SPEEDUP` times ``max_strain_rate``'s. The first
+    settled e at most :data:`STOP_TOLERANCE` tolerances above the target ends it. Lowering the
+    friction releases avalanches (at N = 500 a step of the void ratio of up to 0.02,
+    ``dem/README.md``); one that overshoots below the target by more than ``void_ratio_tolerance``
+    is undone: back to the packing of the k-th check before at the k-th overshoot, on with friction
+    steps half as large in the logarithm each time and the stop at the window's top, at most
+    :data:`MAX_OVERSHOOTS` times. The friction is left at the value reached: the caller restores
+    the material's and consolidates.
 
     Raises :class:`VoidRatioError` when the friction has reached zero and the consolidated packing
     is still looser than the target (denser than this size distribution packs) or the overshoots
@@ -231,7 +237,9 @@ def compact_to_void_ratio(state, law: ContactLaw, settings: SampleSettings, p: f
         if err <= SETTLED_STRESS and unbalanced <= (SETTLED_UNBALANCED if near else FAR_UNBALANCED):
             if log:
                 log(f"void-ratio control: step {steps - first}, friction {phi:.4g} deg, e = {e:.4f}")
-            if e <= target + STOP_TOLERANCE * tol:
+            # after an overshoot the stop moves up to the window's top: the avalanche then has
+            # the whole window below it
+            if e <= target + min(1.0, STOP_TOLERANCE * 2 ** overshoots) * tol:
                 if e >= target - tol or not history:  # no history: at the material's friction (check_void_ratio)
                     return state, steps, {"controlled_friction_deg": phi, "controlled_void_ratio": e,
                                           "controlled_overshoots": overshoots, "control_steps": steps - first}
