@@ -45,6 +45,7 @@ import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
 from criteria.invariants import principal_stresses
+from fem.return_map import lode_direction, plane_strain_potential_slope, section_corners
 
 
 def value_and_gradient(surface, s):
@@ -64,6 +65,9 @@ def value_gradient_hessian(surface, s):
 @dataclass(frozen=True)
 class Shifted:
     """``base`` with its apex moved by ``shift`` Pa: ``F(σ) = F_base(σ + shift·I)``."""
+
+    #: the deviatoric section is the base's: :func:`fem.return_map.section_corners` looks through
+    keeps_section_corners = True
 
     base: object
     shift: float
@@ -104,6 +108,9 @@ class Shifted:
 @dataclass(frozen=True)
 class Scaled:
     """``base`` with its deviatoric radius multiplied by ``factor`` (0 < factor ≤ 1 for Davis)."""
+
+    #: a scaled polygon keeps its corners: :func:`fem.return_map.section_corners` looks through
+    keeps_section_corners = True
 
     base: object
     factor: float
@@ -246,15 +253,6 @@ class Rounded(_HyperbolicApex):
         return np.where(p_shift >= self.delta, r, np.nan)
 
 
-def section_corners(surface) -> tuple[float, ...] | None:
-    """Lode angles (deg) of the corners of a polygonal deviatoric section (MC, UST and their
-    :class:`Scaled` and :class:`Shifted` surfaces, which keep the corners), or None."""
-    while isinstance(surface, (Scaled, Shifted)):
-        surface = surface.base
-    corners = getattr(surface, "section_corners", None)
-    return None if corners is None else tuple(corners())
-
-
 @dataclass(frozen=True)
 class RoundedPyramid(_HyperbolicApex):
     r"""``base`` (a cone with a polygonal section: UST, MC) with a hyperbolic apex of size ``delta`` Pa.
@@ -279,8 +277,6 @@ class RoundedPyramid(_HyperbolicApex):
     pyramid = True
 
     def __post_init__(self):
-        from fem.return_map import lode_direction
-
         super().__post_init__()
         corners = section_corners(self.base)
         if corners is None:
@@ -369,8 +365,6 @@ def potential_lode_angle(dilatancy_deg: float) -> float:
     ``∂G/∂σ2 = 0`` for ``G = q − M_ψ p`` gives ``s2 = 2 M_ψ q / 9``, i.e.
     ``cos(θ + 30° − 120°) = M_ψ / 3``: θ = 0 (pure shear) for ψ = 0, towards extension for ψ > 0.
     """
-    from fem.return_map import plane_strain_potential_slope
-
     m = plane_strain_potential_slope(dilatancy_deg)
     return float(90.0 - math.degrees(math.acos(m / 3.0)))
 

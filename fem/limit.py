@@ -38,7 +38,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from fem.equivalent import Rounded, RoundedPyramid, Scaled, Shifted, plane_strain_friction_angle, section_corners
+from fem.equivalent import Rounded, RoundedPyramid, Scaled, Shifted, plane_strain_friction_angle
+from fem.return_map import section_corners
 from fem.footing import FootingResult, analyse_footing
 from fem.material import SoilModel
 from fem.plane_strain import Elasticity

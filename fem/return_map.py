@@ -84,6 +84,15 @@ def plane_strain_potential_slope(dilatancy_deg: float) -> float:
     return 3.0 * s / np.sqrt(3.0 + s * s)
 
 
+def section_corners(surface) -> tuple[float, ...] | None:
+    """Lode angles (deg) of the corners of a polygonal deviatoric section (MC, UST and the scaled
+    and shifted surfaces of :mod:`fem.equivalent`, which keep the corners), or None."""
+    while getattr(surface, "keeps_section_corners", False):
+        surface = surface.base
+    corners = getattr(surface, "section_corners", None)
+    return None if corners is None else tuple(corners())
+
+
 @dataclass(frozen=True)
 class SurfaceGeometry:
     """Meridian description of a criterion: apex and linear meridians ``r = R0(θ) + R1(θ)·p``."""
@@ -630,8 +639,6 @@ def _meridian_point(ts, C, geometry, theta, scale, clamp=True):
 def _apex_for_every_meridian(ts, C, geometry, scale):
     """(N,) bool: sorted trials whose closest point on every meridian line is the apex, for a
     polygonal section (all False for any other, or a cylinder)."""
-    from fem.equivalent import section_corners
-
     corners = section_corners(geometry.criterion) if np.isfinite(geometry.apex) else None
     if not corners:
         return np.zeros(ts.shape[0], dtype=bool)
