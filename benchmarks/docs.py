@@ -556,6 +556,8 @@ TABLES = {
     "failure_estimator": failure_estimator, "fine_preset_cost": fine_preset_cost,
     "calibrate_scatter": calibrate_scatter, "calibrate_preparation": calibrate_preparation,
     "calibrate_roundtrip_one_seed": lambda results: calibrate_roundtrip(results, "calibrate_roundtrip_one_seed.json"),
+    "calibrate_roundtrip_misfit_term":
+        lambda results: calibrate_roundtrip(results, "calibrate_roundtrip_misfit_term.json"),
 }
 
 
