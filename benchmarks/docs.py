@@ -546,6 +546,22 @@ def fine_preset_cost(results: Path) -> str:
                    "min for K samples (3 paths)"], rows)
 
 
+#: the pipeline's wall-time goals (s, 2 cores): targets to compare with, not results
+PIPELINE_GOALS = {("default", "warm"): 150.0, ("quick", "warm"): 30.0}
+
+
+def pipeline_time(results: Path) -> str:
+    """``pipeline all`` as a user runs it, per fidelity and Numba cache state, with its stages."""
+    d = _load(results, "pipeline_time.json")
+    stages = list(dict.fromkeys(s for row in d["runs"] for s in row["stages"]))
+    rows = []
+    for row in d["runs"]:
+        goal = PIPELINE_GOALS.get((row["fidelity"], row["cache"]))
+        verdict = "" if goal is None else f"≤ {goal:g} s {'met' if row['seconds'] <= goal else '**not met**'}"
+        rows.append([row["fidelity"], row["cache"], f"{row['seconds']:.1f}", f"{row['load_average_before'][0]:.1f}",
+                     *(f"{row['stages'][s]:g}" if s in row["stages"] else "" for s in stages), verdict])
+    return _table(["fidelity", "Numba cache", "wall s", "load before", *(f"{s} s" for s in stages), "goal"], rows)
+
 TABLES = {
     "dem_throughput": dem_throughput, "dem_step_profile": dem_step_profile, "cd_path_vs_yade": cd_path_vs_yade, "apparatus_paths": apparatus_paths,
     "criteria_evaluation": criteria_evaluation, "speed_vs_error": speed_vs_error, "feature_costs": feature_costs,
@@ -555,6 +571,7 @@ TABLES = {
     "calibrate_roundtrip": calibrate_roundtrip, "calibrate_vs_grainlearning": calibrate_vs_grainlearning,
     "failure_estimator": failure_estimator, "fine_preset_cost": fine_preset_cost,
     "calibrate_scatter": calibrate_scatter, "calibrate_preparation": calibrate_preparation,
+    "pipeline_time": pipeline_time,
     "calibrate_roundtrip_one_seed": lambda results: calibrate_roundtrip(results, "calibrate_roundtrip_one_seed.json"),
     "calibrate_roundtrip_misfit_term":
         lambda results: calibrate_roundtrip(results, "calibrate_roundtrip_misfit_term.json"),
