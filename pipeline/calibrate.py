@@ -284,25 +284,32 @@ class Evaluator:
         found: dict[tuple[int, int], xr.Dataset] = {}
         tasks, names = {}, {}
         for i, (params, seed) in enumerate(points):
-            keys = [self.key(params, p0, seed) for p0 in self.lab.p0]
-            stored = [self.store.get_dataset(name, h) for name, h in keys]
-            if all(ds is not None for ds in stored):
-                found.update({(i, j): ds for j, ds in enumerate(stored)})
+            missing = []
+            for j, p0 in enumerate(self.lab.p0):
+                name, h = self.key(params, p0, seed)
+                ds = self.store.get_dataset(name, h)
+                if ds is None:
+                    missing.append((j, name, h))
+                else:
+                    found[(i, j)] = ds
+            if not missing:
                 continue
-            samples = [self.materials(params, p0, seed)[1] for p0 in self.lab.p0]
+            # only the curves not stored: a run killed between a task's curves keeps the ones it
+            # wrote, and each sample is built alone (bit for bit), so the rest need not run again
+            samples = [self.materials(params, self.lab.p0[j], seed)[1] for j, _, _ in missing]
             contact = self.materials(params, self.lab.p0[0], seed)[0]
             tasks[i] = (contact, self.config.sizes, samples, self.config.loading, self.limit)
-            names[i] = keys
+            names[i] = missing
 
         def finished(i, series):
-            for j, ((name, h), ds) in enumerate(zip(names[i], series)):
+            for (j, name, h), ds in zip(names[i], series):
                 self.store.put_dataset(name, ds, h)
                 found[(i, j)] = ds
             self.ran += len(series)
 
         if tasks:
-            self._say(f"calibrate: {len(tasks)} sample seed(s) x {len(self.lab.p0)} CD paths to run, "
-                      f"{len(points) - len(tasks)} stored")
+            self._say(f"calibrate: {sum(map(len, names.values()))} CD path(s) of {len(tasks)} sample seed(s) to run, "
+                      f"{len(points) - len(tasks)} sample seed(s) stored")
             run_tasks(cd_series_task, tasks, on_done=finished, workers=self.workers, scheduler=self.scheduler)
         return [[found[(i, j)] for j in range(len(self.lab.p0))] for i in range(len(points))]
 

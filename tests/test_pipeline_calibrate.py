@@ -348,7 +348,7 @@ def test_a_killed_calibration_resumes_from_its_stored_evaluations(round_trip, tm
     stored = len(list((out / "calibration").glob("*.nc")))
     resumed = cal.calibrate(config, out, settings=SETTINGS, workers=2)
     total = 2 * reference.evaluations
-    assert resumed.tasks_run <= total - stored
+    assert resumed.tasks_run == total - stored  # every stored path reused, every other one run
     assert resumed.params == reference.params and resumed.misfit == reference.misfit
 
 
