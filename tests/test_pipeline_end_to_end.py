@@ -217,8 +217,9 @@ def test_seeds_run_every_path_on_independent_samples_and_the_fit_pools_them(tmp_
     assert set(rows) == {"CD", "AE", "b0.5"}
     phi = mobilised_friction_angle(failure_states(merid.sel(path=["AE_s1", "AE_s2"])).points.sigma)
     assert rows["AE"][2] == "2"
-    assert float(rows["AE"][4]) == pytest.approx(np.std(phi, ddof=1), rel=0.01)
-    assert float(rows["AE"][5]) == pytest.approx(np.std(phi, ddof=1) / np.sqrt(2), rel=0.01)
+    # the table gives two significant digits: its cells are those of the independently computed std
+    assert rows["AE"][4] == f"{np.std(phi, ddof=1):.2g}"
+    assert rows["AE"][5] == f"{np.std(phi, ddof=1) / np.sqrt(2):.2g}"
 
 
 def test_every_written_dataset_matches_the_schema(run_dir):
