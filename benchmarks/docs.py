@@ -11,6 +11,10 @@ the figures in the docs are the figures in the results and cannot drift from the
 ``python -m benchmarks.docs --check`` only reports the stale files (exit 1), which is what the
 test suite runs. A table is added by writing its renderer here (``TABLES``) and its markers in a
 docs file. Text outside the markers is left as it is.
+
+Where and when a figure was measured (the commit, the machine's load) is part of its result file,
+not of the prose: a ``provenance`` block lists, for every result file its page reads or names,
+the commits and load averages that file records, so the prose says neither.
 """
 from __future__ import annotations
 
@@ -28,7 +32,12 @@ DOCS = ROOT / "docs"
 _BLOCK = re.compile(r"(<!-- table: (?P<name>[\w.-]+) -->\n)(?P<body>.*?)(<!-- end: (?P=name) -->)", re.S)
 
 
+#: the result files read while one docs file is rendered, for its ``provenance`` block
+_read: set[str] = set()
+
+
 def _load(results: Path, name: str) -> dict:
+    _read.add(name)
     return json.loads((results / name).read_text())
 
 
@@ -562,6 +571,52 @@ def pipeline_time(results: Path) -> str:
                      *(f"{row['stages'][s]:g}" if s in row["stages"] else "" for s in stages), verdict])
     return _table(["fidelity", "Numba cache", "wall s", "load before", *(f"{s} s" for s in stages), "goal"], rows)
 
+# --- provenance ----------------------------------------------------------------------------------
+
+_JSON_NAME = re.compile(r"\b[\w.-]+\.json\b")
+
+#: the keys under which a result file records the load average at its start (1 minute first)
+LOAD_KEYS = ("load_average", "load_average_before")
+
+
+def recorded_provenance(d) -> tuple[list[str], list[float], list[str]]:
+    """The commits, 1-minute load averages at the start and UTC dates recorded anywhere in one
+    result file (a file of several runs records one of each per run)."""
+    commits, loads, dates = [], [], []
+
+    def walk(x):
+        if isinstance(x, dict):
+            for key, value in x.items():
+                if key == "commit" and isinstance(value, str):
+                    commits.append(value)
+                elif key in LOAD_KEYS and value is not None:
+                    loads.append(float(value[0] if isinstance(value, list) else value))
+                elif key == "date_utc" and isinstance(value, str):
+                    dates.append(value[:10])
+                else:
+                    walk(value)
+        elif isinstance(x, list):
+            for value in x:
+                walk(value)
+
+    walk(d)
+    return list(dict.fromkeys(commits)), loads, list(dict.fromkeys(dates))
+
+
+def provenance(results: Path, names: list[str]) -> str:
+    """Where each result file was measured, from what the file itself records."""
+    rows = []
+    for name in names:
+        commits, loads, dates = recorded_provenance(json.loads((results / name).read_text()))
+        shown = ", ".join(f"`{c}`" for c in commits[:3]) + (f" and {len(commits) - 3} more" if len(commits) > 3 else "")
+        load = "—" if not loads else (f"{min(loads):.1f}" if round(min(loads), 1) == round(max(loads), 1)
+                                      else f"{min(loads):.1f}–{max(loads):.1f}")
+        rows.append([f"`{name}`", shown or "not recorded", load, ", ".join(dates) or "—"])
+    return ("Where the figures of this page were measured, as their result files record it (two cores shared "
+            "with other work; a file of several runs gives the range of their loads).\n\n"
+            + _table(["result file", "commit", "1-minute load average at a run's start", "date (UTC)"], rows))
+
+
 TABLES = {
     "dem_throughput": dem_throughput, "dem_step_profile": dem_step_profile, "cd_path_vs_yade": cd_path_vs_yade, "apparatus_paths": apparatus_paths,
     "criteria_evaluation": criteria_evaluation, "speed_vs_error": speed_vs_error, "feature_costs": feature_costs,
@@ -571,7 +626,7 @@ TABLES = {
     "calibrate_roundtrip": calibrate_roundtrip, "calibrate_vs_grainlearning": calibrate_vs_grainlearning,
     "failure_estimator": failure_estimator, "fine_preset_cost": fine_preset_cost,
     "calibrate_scatter": calibrate_scatter, "calibrate_preparation": calibrate_preparation,
-    "pipeline_time": pipeline_time,
+    "pipeline_time": pipeline_time, "provenance": provenance,
     "calibrate_roundtrip_one_seed": lambda results: calibrate_roundtrip(results, "calibrate_roundtrip_one_seed.json"),
     "calibrate_roundtrip_misfit_term":
         lambda results: calibrate_roundtrip(results, "calibrate_roundtrip_misfit_term.json"),
@@ -579,14 +634,22 @@ TABLES = {
 
 
 def render(text: str, results: Path = RESULTS, source: str = "<text>") -> str:
-    """``text`` with every marked table rewritten from ``results``."""
+    """``text`` with every marked table rewritten from ``results``; its ``provenance`` block
+    lists the result files the other blocks read and the page names."""
     def block(match):
         name = match["name"]
+        if name == "provenance":
+            return match.group(0)
         if name not in TABLES:
             raise KeyError(f"{source}: no renderer for table {name!r}; known: {', '.join(TABLES)}")
         return match.group(1) + TABLES[name](results) + match.group(4)
 
-    return _BLOCK.sub(block, text)
+    _read.clear()
+    text = _BLOCK.sub(block, text)
+    others = _BLOCK.sub(lambda m: "" if m["name"] == "provenance" else m.group(0), text)
+    named = _read | {n for n in _JSON_NAME.findall(others) if (results / n).exists()}
+    return _BLOCK.sub(lambda m: m.group(1) + provenance(results, sorted(named)) + m.group(4)
+                      if m["name"] == "provenance" else m.group(0), text)
 
 
 def stale(docs: Path = DOCS, results: Path = RESULTS) -> list[Path]:
