@@ -88,6 +88,20 @@ def summaries_of(lab_set, runs_per_seed, lab_summaries) -> dict:
     return out
 
 
+def unseen_seed_check(search_file: Path) -> list[dict]:
+    """The calibrated set re-simulated on seeds the search never used (``noise-group-g`` rows of
+    ``calibration_search.nc``): per group its first seed, its misfit against the lab curves, per
+    curve, its samples' mean void ratio and why it failed ('' when it did not)."""
+    import xarray as xr
+
+    with xr.open_dataset(search_file) as ds:
+        rows = np.flatnonzero([str(r).startswith("noise-group-") for r in ds["role"].values])
+        return [{"role": str(ds["role"].values[k]), "first_seed": int(ds["sample_seed"].values[k]),
+                 "misfit": float(ds["misfit"].values[k]), "curve_misfit": ds["curve_misfit"].values[k].tolist(),
+                 "void_ratio": float(ds["sim_void_ratio"].values[k]), "failed": str(ds["failed"].values[k])}
+                for k in rows]
+
+
 def main(argv=None) -> int:
     ap = argument_parser(__doc__)
     ap.add_argument("--work", default=None, help="scratch folder of the lab curves and the run (default: a new "
@@ -155,6 +169,7 @@ def main(argv=None) -> int:
     other = {name: {"lab": s["lab"], "calibrated": s["other_seeds"][0]} for name, s in result.summaries.items()
              if s.get("other_seeds")}
     post = result.posterior
+    unseen = unseen_seed_check(work / "run" / cal.SEARCH_FILE)
     record = {
         "benchmark": "calibrate_roundtrip", "smoke": args.smoke, "commit": git_commit(), "machine": machine(), "n_particles": n, "p0": list(P0),
         "lab_seeds": list(range(LAB_SEED, LAB_SEED + lab_seeds)), "calibration_seeds": list(calibration_seeds),
@@ -175,9 +190,12 @@ def main(argv=None) -> int:
         "workers": args.workers, "reproduction": deviations(result.summaries),
         "truth_reproduction_on_calibration_seed": deviations(truth_summaries),
         "reproduction_on_other_seeds": deviations(other) if other else None,
+        "unseen_seed_check": unseen,
         "calibrated_per_seed": {name: s["calibrated_per_seed"] for name, s in result.summaries.items()},
     }
     record["goals_met"] = all(v["met"] for c in record["reproduction"].values() for v in c.values())
+    record["goals_met_on_other_seeds"] = (all(v["met"] for c in record["reproduction_on_other_seeds"].values()
+                                              for v in c.values()) if other else None)
     write_result(args, "calibrate_roundtrip.json", record)
     print(f"calibration: {result.evaluations} evaluations of N = {n}, {seeds} seeds each, in {seconds / 60:.1f} min "
           f"(goal {GOAL_MINUTES:g} min; load average {load_before[0]:.1f} before, {load_after[0]:.1f} after, "
@@ -196,6 +214,9 @@ def main(argv=None) -> int:
                 for k, v in values.items()))
     print(f"misfit {result.misfit:.4g}; the truth on the calibration seed {record['truth_misfit_on_calibration_seed']:.4g}; "
           f"seed-to-seed {result.replicate_misfit}")
+    for check in unseen:
+        print(f"unseen seeds from {check['first_seed']}: misfit against the lab {check['misfit']:.4g}, void ratio "
+              f"{check['void_ratio']:.4f}" + (f"; FAILED: {check['failed']}" if check["failed"] else ""))
     return 0
 
 

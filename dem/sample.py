@@ -85,6 +85,11 @@ MAX_OVERSHOOTS = 4
 #: 0.005: five avalanches from below 0.8725 ended under 0.865; stopping at 0.875 after the first,
 #: e = 0.8746)
 STOP_TOLERANCE = 0.5
+#: restore the material's friction at the first check where a compaction has brought e below the
+#: target: a packing that flows at the lowered friction compacts at the servo's wall speed limit
+#: (N = 1000, e falling 1.7e-3 per 500 steps for 9 000 steps, from 0.899 to 0.857 past the window
+#: 0.87 ± 0.005), and the restored friction jams it within one check (e moved by 2e-4 after it)
+ARREST = True
 
 
 class StiffnessError(EngineError):
@@ -195,7 +200,7 @@ def consolidate_to(state, p0: float, settings: SampleSettings, *, max_strain_rat
 
 
 def compact_to_void_ratio(state, law: ContactLaw, settings: SampleSettings, p: float, *, max_strain_rate: float,
-                          chunk: int, max_steps: int, steps: int = 0, log=None):
+                          chunk: int, max_steps: int, steps: int = 0, log=None, trace: list | None = None):
     """Servo compaction at ``p`` (Pa) with a falling friction until the void ratio reaches
     ``settings.target_void_ratio`` (the porosity-controlled compaction of Yade's triaxial scripts).
 
@@ -207,24 +212,29 @@ def compact_to_void_ratio(state, law: ContactLaw, settings: SampleSettings, p: f
     (:data:`FAR_DECREMENT` while far): lower friction, denser packing; until the packing first
     settles the wall speed limit is :data:`FAR_SPEEDUP` times ``max_strain_rate``'s. The first
     settled e at most :data:`STOP_TOLERANCE` tolerances above the target ends it. Lowering the
-    friction releases avalanches (at N = 500 a step of the void ratio of up to 0.02,
-    ``dem/README.md``); one that overshoots below the target by more than ``void_ratio_tolerance``
-    is undone: back to the packing of the k-th check before at the k-th overshoot, on with friction
-    steps half as large in the logarithm each time and the stop at the window's top, at most
-    :data:`MAX_OVERSHOOTS` times. The friction is left at the value reached: the caller restores
-    the material's and consolidates.
+    friction can make the packing flow: its stress drops, the servo drives the walls in at their
+    speed limit and e falls steadily for thousands of steps, past the target (``dem/README.md``).
+    At the first check (settled or not) where a compaction has brought e below the target the
+    material's friction is restored (:data:`ARREST`), which jams the packing there. An overshoot
+    below the target by more than ``void_ratio_tolerance`` all the same is undone: back to the
+    packing of the k-th check before at the k-th overshoot, on with friction steps half as large in
+    the logarithm each time and the stop at the window's top, at most :data:`MAX_OVERSHOOTS` times.
+    The friction is left at the value reached: the caller restores the material's and consolidates.
+    ``trace``, a list, receives one tuple per check: (steps, compaction friction in degrees, e,
+    wall-stress error, unbalanced-force ratio, arrested).
 
     Raises :class:`VoidRatioError` when the friction has reached zero and the consolidated packing
     is still looser than the target (denser than this size distribution packs) or the overshoots
     are exhausted, and :class:`ConsolidationError` past ``max_steps``. Returns (the state: ``state``
     or a restored copy of it, steps including ``steps``, a dict with ``controlled_friction_deg``,
-    ``controlled_void_ratio`` and ``controlled_overshoots``).
+    ``controlled_void_ratio``, ``controlled_overshoots`` and ``controlled_arrests``).
     """
     target, tol = settings.target_void_ratio, settings.void_ratio_tolerance
     vmax = 0.5 * max_strain_rate * state.box_lengths
     servo = WallControl.stress(p, gain=0.5, max_velocity=vmax)
     fast = WallControl.stress(p, gain=0.5, max_velocity=FAR_SPEEDUP * vmax)
-    phi, overshoots, first = law.friction_deg, 0, steps
+    phi, overshoots, first, arrests = law.friction_deg, 0, steps, 0
+    arrested = False  # the material's friction is on since e passed the target in a compaction
     history = []  # (packing, friction) at the settled checks above the target, the last MAX_OVERSHOOTS
     state.law[MU] = math.tan(math.radians(phi))
     while True:
@@ -234,6 +244,13 @@ def compact_to_void_ratio(state, law: ContactLaw, settings: SampleSettings, p: f
         unbalanced = unbalanced_force_ratio(state)
         e = void_ratio(state)
         near = e - target <= NEAR_TOLERANCES * tol
+        if ARREST and history and not arrested and e < target:
+            # a compaction passing the target, settled or not: the material's friction jams it
+            # near there (at the lowered friction the flow runs on for thousands of steps)
+            arrested, arrests = True, arrests + 1
+            state.law[MU] = math.tan(math.radians(law.friction_deg))
+        if trace is not None:
+            trace.append((steps - first, phi, e, float(err), float(unbalanced), arrested))
         if err <= SETTLED_STRESS and unbalanced <= (SETTLED_UNBALANCED if near else FAR_UNBALANCED):
             if log:
                 log(f"void-ratio control: step {steps - first}, friction {phi:.4g} deg, e = {e:.4f}")
@@ -242,7 +259,8 @@ def compact_to_void_ratio(state, law: ContactLaw, settings: SampleSettings, p: f
             if e <= target + min(1.0, STOP_TOLERANCE * 2 ** overshoots) * tol:
                 if e >= target - tol or not history:  # no history: at the material's friction (check_void_ratio)
                     return state, steps, {"controlled_friction_deg": phi, "controlled_void_ratio": e,
-                                          "controlled_overshoots": overshoots, "control_steps": steps - first}
+                                          "controlled_overshoots": overshoots, "controlled_arrests": arrests,
+                                          "control_steps": steps - first}
                 overshoots += 1
                 if overshoots > MAX_OVERSHOOTS:
                     raise VoidRatioError(
@@ -254,7 +272,10 @@ def compact_to_void_ratio(state, law: ContactLaw, settings: SampleSettings, p: f
                 (packing, phi), history = history[back], history[:back]
                 state = packing.copy()
                 state.law[MU] = math.tan(math.radians(phi))
+                arrested = False
                 continue
+            if arrested:  # settled above the window's stop after an arrest: compact on from its friction
+                arrested = False
             if phi == 0.0:
                 if err <= settings.stress_tolerance and unbalanced <= settings.unbalanced_tolerance:
                     raise VoidRatioError(

@@ -1,5 +1,6 @@
 """Sample preparation (dem.sample): the cloud, the homothety, and the consolidated sample's contract."""
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -123,6 +124,27 @@ def test_a_target_at_the_preparation_stress_then_consolidated_to_p0(to_target):
     assert shared_info["prepared_void_ratio"] == info["prepared_void_ratio"]
     assert void_ratio(shared) < void_ratio(state)
     assert np.all(np.abs(wall_stresses(shared) / 400e3 - 1) <= higher.stress_tolerance)
+
+
+def test_a_compaction_that_flows_past_the_target_is_arrested_there(monkeypatch):
+    """200 spheres, seed 2, to 0.9 ± 0.005 at 200 kPa: a lowered friction lets the packing flow and
+    e falls through the window between two settled checks. With the material's friction restored
+    at the first check below the target the sample ends inside the window without an overshoot;
+    without it, the same packing misses the window five times (the failure the arrest removes)."""
+    settings = dataclasses.replace(TARGET, seed=2, void_ratio_tolerance=0.005)
+    trace = []
+    monkeypatch.setattr(sample_module, "compact_to_void_ratio",
+                        functools.partial(sample_module.compact_to_void_ratio, trace=trace))
+    state, info = build_sample(CHENDE, SIZES, settings, chunk=250)
+    assert abs(void_ratio(state) - 0.9) <= 0.005
+    assert info["controlled_arrests"] == 1 and info["controlled_overshoots"] == 0
+    arrest = next(k for k, row in enumerate(trace) if row[-1])
+    e_before, e_at = trace[arrest - 1][2], trace[arrest][2]
+    assert e_before >= 0.9 > e_at  # arrested at the first check below the target
+    assert trace[arrest][3] > sample_module.SETTLED_STRESS  # ... in the middle of the flow, not settled
+    monkeypatch.setattr(sample_module, "ARREST", False)
+    with pytest.raises(VoidRatioError, match="missed 5 times"):
+        build_sample(CHENDE, SIZES, settings, chunk=250)
 
 
 @pytest.mark.parametrize("target, reason", [(3.0, "looser than this preparation packs"),
