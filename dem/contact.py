@@ -62,7 +62,7 @@ import math
 
 import numpy as np
 
-from .jit import jit
+from .jit import FMA, jit
 from .params import ContactLaw
 
 # Positions in the law vector (a float64 array, so that kernels take plain arrays).
@@ -118,19 +118,19 @@ assert LAW_SIZE == 10, "law_tuple lists every entry of the law vector"
 # the scalar law
 
 
-@jit(inline="always")
+@jit(fastmath=FMA)
 def normal_stiffness(ri, rj, young):
     """k_n = 2·Y·R_A·R_B/(R_A + R_B) (N/m) of a sphere pair."""
     return 2.0 * young * ri * rj / (ri + rj)
 
 
-@jit(inline="always")
+@jit(fastmath=FMA)
 def normal_force(kn, overlap):
     """F_n = k_n·δ (N, compressive, for δ ≥ 0)."""
     return kn * overlap
 
 
-@jit(inline="always")
+@jit(fastmath=FMA)
 def frame_rotation(n0x, n0y, n0z, nx, ny, nz, wsx, wsy, wsz, dt):
     """The rotation that carries a tangential vector of the previous contact frame into the
     current one: minimal rotation n0 → n, then the twist of the pair about the mean normal by
@@ -149,7 +149,7 @@ def frame_rotation(n0x, n0y, n0z, nx, ny, nz, wsx, wsy, wsz, dt):
     return c, wx, wy, wz, inv1c, (1.0 - h * h) * t, 2.0 * h * t
 
 
-@jit(inline="always")
+@jit(fastmath=FMA)
 def carry(ax, ay, az, c, wx, wy, wz, inv1c, nx, ny, nz, tc, ts):
     """Minimal rotation (n0 -> n) of the tangential vector a, then twist (cos tc, sin ts) about n."""
     wa = wx * ax + wy * ay + wz * az
@@ -167,7 +167,7 @@ def carry(ax, ay, az, c, wx, wy, wz, inv1c, nx, ny, nz, tc, ts):
     return tc * bx + ts * cx, tc * by + ts * cy, tc * bz + ts * cz
 
 
-@jit(inline="always")
+@jit(fastmath=FMA)
 def cap_vector(x, y, z, cap, k):
     """The trial value (x, y, z) of a spring of stiffness k scaled back onto |·| ≤ ``cap`` along
     itself (radial return); returns it and the energy the return dissipates, (|trial| − cap)·cap/k."""
@@ -178,7 +178,7 @@ def cap_vector(x, y, z, cap, k):
     return x, y, z, 0.0
 
 
-@jit(inline="always")
+@jit(fastmath=FMA)
 def shear_force(fsx, fsy, fsz, vx, vy, vz, ks, mu, fn, dt):
     """Incremental shear force with the Coulomb cap: F_s − k_s·v_t·Δt, limited to tan φ·F_n.
 
@@ -191,7 +191,7 @@ def shear_force(fsx, fsy, fsz, vx, vy, vz, ks, mu, fn, dt):
     return cap_vector(fsx, fsy, fsz, mu * fn, ks)
 
 
-@jit(inline="always")
+@jit(fastmath=FMA)
 def rolling_moment(mrx, mry, mrz, ox, oy, oz, kr, eta, r_bar, fn, dt):
     """Incremental rolling moment on i: M_r − k_r·ω_t·Δt, limited to η_r·R̄·F_n when η_r ≥ 0.
 
@@ -205,7 +205,7 @@ def rolling_moment(mrx, mry, mrz, ox, oy, oz, kr, eta, r_bar, fn, dt):
     return mrx, mry, mrz, 0.0
 
 
-@jit(inline="always")
+@jit(fastmath=FMA)
 def twisting_moment(mt, on, kt, eta, r_bar, fn, dt):
     """Incremental twisting moment on i along n: M_t − k_t·(ω_i − ω_j)·n·Δt, limited to
     η_t·R̄·F_n when η_t ≥ 0. Returns the new moment (N·m) and the energy the cap dissipated (J)."""
@@ -325,7 +325,7 @@ def _in_contact(hist, k):
     return hist[k, 0] != 0.0 or hist[k, 1] != 0.0 or hist[k, 2] != 0.0
 
 
-@jit(inline="always")
+@jit(fastmath=FMA)
 def _tangential_velocity(vi, vj, sx, sy, sz, nx, ny, nz):
     """Velocity (m/s) of i relative to j at the contact point, tangential part: v_i − v_j + s × n
     with ``s`` = a_i ω_i + a_j ω_j (a the lever arms), minus its component along n."""
@@ -336,7 +336,7 @@ def _tangential_velocity(vi, vj, sx, sy, sz, nx, ny, nz):
     return vx - vn * nx, vy - vn * ny, vz - vn * nz
 
 
-@jit(inline="always")
+@jit(fastmath=FMA)
 def _shear_torques(ai, aj, nx, ny, nz, fsx, fsy, fsz):
     """Torques of the contact force −F_n n + F_s on i and on j about their centres: a n × F_s."""
     cx = ny * fsz - nz * fsy
@@ -511,13 +511,13 @@ def pair_stiffness(ri, rj, law):
 # the wall spring
 
 
-@jit(inline="always")
+@jit(fastmath=FMA)
 def wall_stiffness(r, wall_young):
     """k_n = Y_w·R (N/m) of a sphere of radius ``r`` against a wall."""
     return wall_young * r
 
 
-@jit(inline="always")
+@jit(fastmath=FMA)
 def wall_normal_force(gap, r, wall_young):
     """Normal force (N, ≥ 0) and stiffness (N/m) of a sphere of radius ``r`` whose centre is at
     distance ``gap`` from a wall (k_n = Y_w·r; no tension)."""

@@ -16,6 +16,17 @@ blew up, ``nsz`` with them measured no faster, and ``reassoc`` would let the com
 so that the result would depend on its choices. The neighbour search stays unfused, so that it
 agrees with its brute-force oracle on the cut-off to the last bit.
 
+What a cold start compiles, and why the decorators are chosen so (``docs/performance.md``):
+a helper marked ``inline="always"`` is inlined by re-running Numba's front end on it at every
+call site, and again for each helper it inlines itself; that took about 30 % of the compile.
+The scalar pieces of the contact law and of the wall spring are therefore plain compiled
+functions, compiled once per signature and inlined by LLVM into the loops that call them (the
+same trajectory to the last bit, at the same instruction count). Helpers that take arrays and the
+pieces of the total rolling form stay ``inline="always"``: compiled apart, the total form's
+products and sums are fused into other FMAs by LLVM and its trajectory changes in the last bits.
+Loops that only compiled code calls are compiled without the Python wrapper (:func:`inner_jit`)
+and no function gets Numba's C-callable wrapper.
+
 The threading layer is OpenMP when Numba has it: a time step is a few short ``prange`` loops,
 and a parallel region costs less to start in OpenMP than in the TBB and workqueue layers. Idle
 OpenMP threads wait passively (``OMP_WAIT_POLICY=PASSIVE`` unless the environment says
@@ -81,8 +92,11 @@ if CACHE_DIR is None:
                   f"engine compiles again in every process; set NUMBA_CACHE_DIR to a writable folder",
                   RuntimeWarning, stacklevel=2)
 
-#: Options shared by every compiled function of the engine.
-OPTIONS = dict(cache=CACHE_DIR is not None, nogil=True, fastmath=False, error_model="numpy")
+#: Options shared by every compiled function of the engine. No function is handed to C as a
+#: function pointer, so none needs the C-callable wrapper Numba builds besides the Python one
+#: (``no_cfunc_wrapper``: a wrapper less to lower, optimise and emit per function).
+OPTIONS = dict(cache=CACHE_DIR is not None, nogil=True, fastmath=False, error_model="numpy",
+               no_cfunc_wrapper=True)
 #: ``fastmath`` of the pair and particle loops: products and sums fused into FMAs, nothing else
 FMA = {"contract"}
 
@@ -121,6 +135,14 @@ def loop_jit(function=None, **extra):
     atomic incref and decref per call (they pair up across blocks, where Numba cannot prune them),
     which made up a third of the pair loop's instructions."""
     return jit(function, _nrt=False, **extra)
+
+
+def inner_jit(function=None, **extra):
+    """:func:`loop_jit` for a loop that only compiled code calls: no Python wrapper is built
+    (for the named tuples of arrays these loops take it is the dearest part of their compile).
+    Called from Python, such a function crashes the interpreter, so its name is private and it
+    is never handed to Python code."""
+    return loop_jit(function, no_cpython_wrapper=True, **extra)
 
 
 def pjit(function=None, **extra):

@@ -37,7 +37,7 @@ import numpy as np
 
 from .contact import ALPHA, BETA_R, BETA_T, DENSITY, ROLLING_FORM, ROLLING_TOTAL, WALL_YOUNG, YOUNG, \
     law_tuple, moment_energies, normal_stiffness, sphere_contact, wall_normal_force
-from .jit import FMA, chunk, jit, loop_jit, pjit, prange
+from .jit import FMA, chunk, inner_jit, jit, loop_jit, pjit, prange
 from .neighbours import build_verlet, moved_too_far, needs_rebuild, transposed_index
 
 #: per-particle arrays (see :mod:`dem.engine`)
@@ -110,7 +110,7 @@ C_REBUILDS = 1
 C_BLOWN_UP = 2  #: 1 when the loop stopped early on a non-finite position
 C_SIZE = 3
 
-@loop_jit(fastmath=FMA)
+@inner_jit(fastmath=FMA)
 def _pair_range(lo, hi, c, particles, verlet, law, dt, sums):
     """The contact law over candidate pairs ``lo`` to ``hi - 1``; their (slip, plastic moment,
     broken) energies (J) go to row ``c`` of ``sums``."""
@@ -274,7 +274,7 @@ def _move_particle(p, particles, verlet, wall_pos, law, damping, dt, growth, sum
     return damp, ke_t, ke_r
 
 
-@loop_jit(fastmath=FMA)
+@inner_jit(fastmath=FMA)
 def _move_range(lo, hi, c, particles, verlet, wall_pos, law, damping, dt, growth, half_skin, do_energy, sums):
     """:func:`_move_particle` over particles ``lo`` to ``hi - 1``; row ``c`` of ``sums`` gets
     their wall sums, damping dissipation and kinetic energies, and whether one of them moved far
@@ -382,7 +382,7 @@ def _pair_elastic_energy(k, pair_i, pair_j, radius, hist, out, law):
     return 0.5 * fn * fn / kn, 0.5 * fs2 / ks, e_r, e_t
 
 
-@loop_jit
+@inner_jit
 def _energy_range(lo, hi, pair_i, pair_j, radius, hist, out, law):
     """:func:`_pair_elastic_energy` summed over pairs ``lo`` to ``hi - 1`` (J)."""
     e_n = 0.0

@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from .contact import HIST_SIZE, OUT_SIZE
-from .jit import jit, loop_jit
+from .jit import inner_jit, jit
 
 #: The grid never has more cells than this multiple of the particle count (memory bound).
 MAX_CELLS_PER_PARTICLE = 8
@@ -90,7 +90,7 @@ def cell_grid(pos, cell_size):
     return lo, width, nc, cell_of, cell_start, cell_list
 
 
-@loop_jit
+@inner_jit
 def _scan_pairs(pos, radius, skin, nc, cell_of, cell_start, cell_list, ptr, pair_j, count_only):
     """Count (count_only) or fill the neighbours j > i of every i from the 27 surrounding cells."""
     n = pos.shape[0]
@@ -134,7 +134,7 @@ def _scan_pairs(pos, radius, skin, nc, cell_of, cell_start, cell_list, ptr, pair
                 pair_j[b + 1] = v
 
 
-@loop_jit
+@inner_jit
 def _carry_history(ptr, pair_j, old_ptr, old_j, old_hist, pair_i, hist):
     """Copy the history of each pair (i, j) found in the old list; zero for new pairs."""
     n = ptr.shape[0] - 1
