@@ -216,6 +216,36 @@ class Rounded(_HyperbolicApex):
     #: the return mapping needs no corner or apex treatment for this surface
     smooth = True
 
+    def kernel_parameters(self) -> np.ndarray | None:
+        """The surface as the plain array of :mod:`fem.smooth_return` (its compiled return), or None
+        when the base is not Shifted/Scaled wrappers around a Drucker–Prager, Van Eekelen,
+        Lade–Duncan or Matsuoka–Nakai cone (the vectorised return then serves)."""
+        from criteria.drucker_prager import DruckerPrager
+        from criteria.lade_duncan import InvariantCone
+        from criteria.van_eekelen import VanEekelen
+        from fem import smooth_return as kernel
+
+        cone, inverse_factor = self.base, 1.0
+        while isinstance(cone, (Shifted, Scaled)):
+            inverse_factor /= cone.factor if isinstance(cone, Scaled) else 1.0
+            cone = cone.base
+        if isinstance(cone, DruckerPrager):
+            kind, section = kernel.DRUCKER_PRAGER, (float(cone.section(np.array(0.0))[0]), 0.0, 0.0)
+        elif isinstance(cone, VanEekelen):
+            kind, section = kernel.VAN_EEKELEN, (cone.alpha, cone.beta, cone.n)
+        elif isinstance(cone, InvariantCone):
+            kind, section = kernel.CUBIC, tuple(float(v) for v in cone._cubic())
+        else:
+            return None
+        rho_c = cone._rho_c
+        par = np.empty(kernel.SIZE)
+        par[kernel.KIND] = kind
+        par[[kernel.P0, kernel.P1, kernel.P2]] = section
+        par[kernel.RHO_C], par[kernel.M_C] = rho_c, np.sqrt(1.5) * rho_c
+        par[kernel.INV_FACTOR], par[kernel.ATTRACTION] = inverse_factor, self.base.attraction
+        par[kernel.K], par[kernel.DELTA], par[kernel.TIP] = self._k, self.delta, -self.attraction
+        return par
+
     def _root(self, s, f_base):
         p_shift = s.mean(axis=-1) + self.base.attraction
         g = f_base + self._k * p_shift

@@ -200,6 +200,8 @@ def return_map(trial: np.ndarray, criterion, elasticity: Elasticity, dilatancy_d
             s, A, k, iterations = _smooth_closest_point(t, criterion, elasticity, scale[plastic])
         elif pyramid:
             s, A, k, iterations = _pyramid_closest_point(t, criterion, elasticity)
+        elif dilatancy_deg is None and mohr_coulomb_of(criterion) is not None:
+            s, A, k, iterations = _mohr_coulomb_closest_point(t, *mohr_coulomb_of(criterion), elasticity)
         elif dilatancy_deg is None:
             s, A, k, iterations = _closest_point(t, criterion, elasticity, geometry, scale[plastic])
         else:
@@ -325,8 +327,89 @@ def _closest_point(t, criterion, elasticity, geometry, scale, max_iter=25):
     return stress, A, kind, iterations
 
 
+def mohr_coulomb_of(criterion) -> tuple[float, float] | None:
+    """(sin φ, attraction in Pa) of a ``criteria.MohrCoulomb`` surface, its apex shifted or not; else None."""
+    from criteria.mohr_coulomb import MohrCoulomb
+    from fem.equivalent import Shifted
+
+    surface = criterion
+    while isinstance(surface, Shifted):
+        surface = surface.base
+    if type(surface) is not MohrCoulomb:
+        return None
+    return surface.sin_phi, float(criterion.attraction)
+
+
+def _mohr_coulomb_closest_point(t, sin_phi, attraction, elasticity):
+    r"""Associated Mohr–Coulomb return in closed form (de Souza Neto, Perić & Owen 2008, Boxes 8.4–8.5).
+
+    The surface in the sorted sector (compression positive) is the plane ``n₁·σ̃ = 0``,
+    ``n₁ = (1 − s, 0, −(1 + s))``, s = sin φ, σ̃ = σ + a·1; its edges are where it meets
+    ``n₂ = (0, 1 − s, −(1 + s))`` (σ1 = σ2, the compression meridian) or ``n₃ = (1 − s, −(1 + s), 0)``
+    (σ2 = σ3, extension). With D the principal elastic stiffness: one plane,
+    ``σ = σ_tr − Δγ D n₁``, Δγ = n₁·σ̃_tr/(n₁·D n₁), kept if it stays sorted; else the edge the
+    return path reaches first (``(1 + s)σ1 − 2σ2 + (1 − s)σ3 < 0`` of the trial: the compression
+    edge), two planes, ``σ = σ_tr − D N Δγ``, ``(NᵀDN) Δγ = Nᵀσ̃_tr``, kept if Δγ ≥ 0 and σ1 ≥ σ3;
+    else the apex σ = −a·1. Tangents ``I − D n nᵀ/(nᵀDn)``, ``I − D N (NᵀDN)⁻¹ Nᵀ`` and 0: the exact
+    derivatives, piecewise. The general multi-surface return (:func:`_closest_point`) is its
+    oracle in the tests.
+    """
+    D = elasticity.principal_stiffness()
+    s = sin_phi
+    planes = np.array([[1.0 - s, 0.0, -(1.0 + s)], [0.0, 1.0 - s, -(1.0 + s)], [1.0 - s, -(1.0 + s), 0.0]])
+    Dn = planes @ D  # D symmetric: row k is D n_k
+    n = t.shape[0]
+    order = np.argsort(-t, axis=1, kind="stable")
+    ts = np.take_along_axis(t, order, axis=1)
+    f = (ts + attraction) @ planes.T  # n_k·σ̃_tr, (n, 3)
+    dgamma = f[:, 0] / (planes[0] @ Dn[0])
+    stress = ts - dgamma[:, None] * Dn[0]
+    A = np.broadcast_to(np.eye(3) - np.outer(Dn[0], planes[0]) / (planes[0] @ Dn[0]), (n, 3, 3)).copy()
+    kind = np.full(n, FACE, dtype=np.int8)
+    corner = ~((stress[:, 0] >= stress[:, 1]) & (stress[:, 1] >= stress[:, 2]))
+    compression = (1.0 + s) * ts[:, 0] - 2.0 * ts[:, 1] + (1.0 - s) * ts[:, 2] < 0.0
+    apex = np.zeros(n, dtype=bool)
+    for second, on in ((1, corner & compression), (2, corner & ~compression)):
+        if not np.any(on):
+            continue
+        N = planes[[0, second]]  # (2, 3)
+        DN = Dn[[0, second]]
+        G_inv = np.linalg.inv(N @ DN.T)
+        gammas = f[on][:, [0, second]] @ G_inv.T
+        edge = ts[on] - gammas @ DN
+        ok = np.all(gammas >= 0.0, axis=1) & (edge[:, 0] >= edge[:, 2])
+        rows = np.flatnonzero(on)
+        stress[rows[ok]] = edge[ok]
+        A[rows[ok]] = np.eye(3) - DN.T @ G_inv @ N
+        kind[rows[ok]] = EDGE
+        apex[rows[~ok]] = True
+    stress[apex], A[apex], kind[apex] = -attraction, 0.0, APEX
+    inverse = np.argsort(order, axis=1)
+    stress = np.take_along_axis(stress, inverse, axis=1)
+    A = A[np.arange(n)[:, None, None], inverse[:, :, None], inverse[:, None, :]]
+    return stress, A, kind, 1
+
+
 def _smooth_closest_point(t, criterion, elasticity, scale, max_iter=60):
     """Closest point on a surface smooth everywhere (``criterion.smooth``): one face, no corner.
+
+    The compiled per-point return of :mod:`fem.smooth_return` where the surface describes itself
+    as a plain array (``kernel_parameters``: every rounded cone of the project), else
+    :func:`smooth_closest_point_vectorised`, which is also its oracle in the tests.
+    """
+    describe = getattr(criterion, "kernel_parameters", None)
+    par = describe() if describe is not None else None
+    if par is None:
+        return smooth_closest_point_vectorised(t, criterion, elasticity, scale, max_iter)
+    from fem.smooth_return import closest_point
+
+    sigma, A, iterations = closest_point(np.ascontiguousarray(t, dtype=float), np.ascontiguousarray(scale, dtype=float),
+                                         elasticity.principal_compliance(), par, max_iter, 30)
+    return sigma, A, np.full(t.shape[0], FACE, dtype=np.int8), iterations
+
+
+def smooth_closest_point_vectorised(t, criterion, elasticity, scale, max_iter=60):
+    """:func:`_smooth_closest_point` vectorised over the points, through the criterion's interface.
 
     Newton on ``C(σ − σ_tr) + Δλ ∇F = 0, F = 0`` (:func:`_smooth_newton`) from the trial, and for
     the points it does not bring there from the tip of the surface (trials far beyond a sharply

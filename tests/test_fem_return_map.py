@@ -153,6 +153,26 @@ def test_edge_points_have_two_equal_principal_stresses():
     assert np.all(gaps <= 1e-9 * np.abs(s).max(axis=1))
 
 
+@pytest.mark.parametrize("surface", [CRITERIA["MC"], CRITERIA["MC_c"], Shifted(cr.MohrCoulomb(phi_deg=41.0), 300.0)],
+                         ids=["MC", "MC_c", "MC_shifted"])
+def test_mohr_coulomb_closed_form_equals_the_multi_surface_return(surface):
+    # Mohr–Coulomb takes the closed-form return; the general one (face Newton, corner search)
+    # must give the same stresses, tangents and kinds on trials in every sector and past the apex.
+    from fem.return_map import _closest_point, _stress_level, mohr_coulomb_of
+
+    assert mohr_coulomb_of(surface) is not None
+    geometry = SurfaceGeometry.of(surface)
+    t = trial_states(4000, seed=4)
+    scale = _stress_level(t, geometry, surface)
+    t, scale = t[surface.yield_function(t) > 1e-12 * scale], scale[surface.yield_function(t) > 1e-12 * scale]
+    general = _closest_point(t, surface, ELASTIC_SOIL, geometry, scale)
+    closed = return_map(t, surface, ELASTIC_SOIL, None)
+    assert set(np.unique(closed.kind)) == {FACE, EDGE, APEX}
+    np.testing.assert_array_equal(closed.kind, general[2])
+    assert np.max(np.abs(closed.stress - general[0]).max(axis=1) / scale) < 1e-12
+    assert np.max(np.abs(closed.tangent - general[1])) < 1e-9
+
+
 @pytest.mark.parametrize("psi", FLOWS)
 def test_return_commutes_with_permutations(psi):
     trial = trial_states(300, seed=3)
