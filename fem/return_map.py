@@ -330,10 +330,9 @@ def _closest_point(t, criterion, elasticity, geometry, scale, max_iter=25):
 def mohr_coulomb_of(criterion) -> tuple[float, float] | None:
     """(sin φ, attraction in Pa) of a ``criteria.MohrCoulomb`` surface, its apex shifted or not; else None."""
     from criteria.mohr_coulomb import MohrCoulomb
-    from fem.equivalent import Shifted
 
     surface = criterion
-    while isinstance(surface, Shifted):
+    while hasattr(surface, "shift") and hasattr(surface, "base"):  # fem.equivalent.Shifted (it imports this module)
         surface = surface.base
     if type(surface) is not MohrCoulomb:
         return None

@@ -33,7 +33,8 @@ scale factors), h = ρ_c/ρ,
 
 Sections: a constant (Drucker–Prager), Van Eekelen's ``α(1 − βς)^n`` and the cubic of
 Lade–Duncan and Matsuoka–Nakai (:func:`criteria.conical.smallest_cubic_root`, the same safeguarded
-Newton). Plain arrays in and out; no Python object reaches the compiled code.
+Newton). Plain arrays in and out; no Python object reaches the compiled code; the Numba options
+are those of :mod:`fem.jit`.
 """
 from __future__ import annotations
 
@@ -41,7 +42,7 @@ import math
 
 import numpy as np
 
-from dem.jit import jit
+from fem.jit import jit
 
 #: section kinds of ``parameters[KIND]``
 DRUCKER_PRAGER, VAN_EEKELEN, CUBIC = 0, 1, 2
