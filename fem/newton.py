@@ -72,6 +72,35 @@ def _solve(K, rhs):
     return _checked_solve(lambda: spla.splu(K, permc_spec="MMD_AT_PLUS_A", **_SUPERLU), K, rhs)[1]
 
 
+#: A tangent whose block differs from its transpose by at most this (relative to its largest
+#: entry) is factorised as symmetric, LDLᵀ: associated flow (every own run under Davis's rule).
+SYMMETRY_TOLERANCE = 1e-12
+
+
+class _SymmetricFactor:
+    """LDLᵀ (QDLDL, AMD-ordered) of symmetric matrices of one pattern: the symbolic analysis once,
+    then only numeric refactorisations (``update``); ``factor`` returns self or None on a zero pivot."""
+
+    def __init__(self):
+        self._solver = None
+
+    def factor(self, upper: sp.csc_matrix):
+        import qdldl
+
+        try:
+            if self._solver is None:
+                self._solver = qdldl.Solver(upper)
+            else:
+                self._solver.update(upper)
+        except (ValueError, RuntimeError):
+            self._solver = None
+            return None
+        return self
+
+    def solve(self, rhs):
+        return self._solver.solve(rhs)
+
+
 class FreeBlockSolver:
     """Solves with the free-free block ``K_ff`` of tangents that all share one sparsity pattern.
 
@@ -81,12 +110,20 @@ class FreeBlockSolver:
     in column order, is one gather of its data. The factorisations of the last matrix and of the
     last start tangent (``start=True``) are kept: the start tangent handed again by the retry of a
     cut increment is not factorised again. Matrices must not be modified after they are passed.
+
+    A symmetric block (:data:`SYMMETRY_TOLERANCE`) is factorised as LDLᵀ by QDLDL, whose symbolic
+    analysis is also done once per pattern: 17.4 against SuperLU's 32.5 ms per factorisation and
+    solve on the tangents of a Mohr–Coulomb own run at level 2 (fem/README.md). A zero pivot
+    (a mechanism, or a singular tangent) or a solve that fails the residual check falls back to
+    SuperLU's threshold pivoting, which the non-symmetric tangents of a Drucker–Prager potential
+    always take.
     """
 
     def __init__(self, free: np.ndarray):
         self.free = np.asarray(free, dtype=bool)
         self._pattern = None  # (indptr, indices) of the full CSR pattern
         self._last = self._start = (None, None)  # (matrix, its factorisation)
+        self._ldl = {False: _SymmetricFactor(), True: _SymmetricFactor()}  # for the last matrix, the start tangent
 
     def _setup(self, K: sp.csr_matrix) -> None:
         free = self.free
@@ -100,10 +137,24 @@ class FreeBlockSolver:
         self._gather = permuted.data.astype(np.int64) - 1
         self._block_indices, self._block_indptr = permuted.indices, permuted.indptr
         self._pattern = (K.indptr.copy(), K.indices.copy())
+        # the pattern is symmetric: where each entry's transpose sits, and the upper triangle
+        slots = sp.csc_matrix((np.arange(1, permuted.nnz + 1, dtype=np.float64), permuted.indices, permuted.indptr),
+                              shape=permuted.shape)
+        transposed = slots.T.tocsc()
+        transposed.sort_indices()
+        self._transpose = transposed.data.astype(np.int64) - 1
+        upper = sp.triu(slots, format="csc")
+        upper.sort_indices()
+        self._upper = (upper.data.astype(np.int64) - 1, upper.indices, upper.indptr)
+        self._ldl = {False: _SymmetricFactor(), True: _SymmetricFactor()}
 
     def _block(self, K: sp.csr_matrix) -> sp.csc_matrix:
         n = self._order.size
         return sp.csc_matrix((K.data[self._gather], self._block_indices, self._block_indptr), shape=(n, n))
+
+    def _symmetric(self, block: sp.csc_matrix) -> bool:
+        data = block.data
+        return bool(np.abs(data - data[self._transpose]).max() <= SYMMETRY_TOLERANCE * np.abs(data).max())
 
     def _same_pattern(self, K) -> bool:
         indptr, indices = self._pattern
@@ -127,7 +178,15 @@ class FreeBlockSolver:
         if kept is not None:
             xp = _checked(kept, block, rhs)
         else:
-            lu, xp = _checked_solve(lambda: spla.splu(block, permc_spec="NATURAL", **_SUPERLU), block, rhs)
+            lu, xp = None, None
+            if self._symmetric(block):
+                gather, indices, indptr = self._upper
+                lu = self._ldl[start].factor(sp.csc_matrix((block.data[gather], indices, indptr), shape=block.shape))
+                xp = _checked(lu, block, rhs) if lu is not None else None
+                if xp is not None and not np.all(np.isfinite(xp)):
+                    lu = xp = None
+            if xp is None:
+                lu, xp = _checked_solve(lambda: spla.splu(block, permc_spec="NATURAL", **_SUPERLU), block, rhs)
             self._last = (K, lu)
             if start:
                 self._start = (K, lu)

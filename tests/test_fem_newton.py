@@ -89,17 +89,24 @@ def test_free_block_solver_factorises_once_per_matrix(monkeypatch):
             calls.append(kwargs.get("permc_spec"))
             return splu(*args, **kwargs)
 
+    factor = newton._SymmetricFactor.factor
+
+    def counting_factor(self, upper):
+        calls.append("LDL")
+        return factor(self, upper)
+
     monkeypatch.setattr(newton, "spla", Counting())
+    monkeypatch.setattr(newton._SymmetricFactor, "factor", counting_factor)
     solver = newton.FreeBlockSolver(free)
     rhs = np.ones(free.sum())
-    solver.solve(K1, rhs, start=True)  # the ordering (one factorisation), then K1's own
-    assert calls == ["MMD_AT_PLUS_A", "NATURAL"]
-    solver.solve(K2, rhs)
+    solver.solve(K1, rhs, start=True)  # the ordering (one factorisation), then K1's own, symmetric
+    assert calls == ["MMD_AT_PLUS_A", "LDL"]
+    solver.solve(K2, rhs)  # not symmetric (a non-associated flow): SuperLU
     solver.solve(K1, 2 * rhs)  # the start tangent again (a retried increment): kept
     solver.solve(K2, rhs)  # the last matrix: kept
-    assert calls == ["MMD_AT_PLUS_A", "NATURAL", "NATURAL"]
+    assert calls == ["MMD_AT_PLUS_A", "LDL", "NATURAL"]
     solver.solve(K1.copy(), rhs)  # another matrix object is factorised
-    assert len(calls) == 4
+    assert calls == ["MMD_AT_PLUS_A", "LDL", "NATURAL", "LDL"]
 
 
 def test_free_block_solver_follows_a_new_pattern():
