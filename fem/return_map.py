@@ -360,7 +360,8 @@ def _mohr_coulomb_closest_point(t, sin_phi, attraction, elasticity):
     n = t.shape[0]
     order = np.argsort(-t, axis=1, kind="stable")
     ts = np.take_along_axis(t, order, axis=1)
-    f = (ts + attraction) @ planes.T  # n_k·σ̃_tr, (n, 3)
+    # einsum, not matmul: no BLAS, whose threads could change the last bits between processes
+    f = np.einsum("ni,ki->nk", ts + attraction, planes)  # n_k·σ̃_tr, (n, 3)
     dgamma = f[:, 0] / (planes[0] @ Dn[0])
     stress = ts - dgamma[:, None] * Dn[0]
     A = np.broadcast_to(np.eye(3) - np.outer(Dn[0], planes[0]) / (planes[0] @ Dn[0]), (n, 3, 3)).copy()
@@ -374,8 +375,8 @@ def _mohr_coulomb_closest_point(t, sin_phi, attraction, elasticity):
         N = planes[[0, second]]  # (2, 3)
         DN = Dn[[0, second]]
         G_inv = np.linalg.inv(N @ DN.T)
-        gammas = f[on][:, [0, second]] @ G_inv.T
-        edge = ts[on] - gammas @ DN
+        gammas = np.einsum("nk,jk->nj", f[on][:, [0, second]], G_inv)
+        edge = ts[on] - np.einsum("nk,ki->ni", gammas, DN)
         ok = np.all(gammas >= 0.0, axis=1) & (edge[:, 0] >= edge[:, 2])
         rows = np.flatnonzero(on)
         stress[rows[ok]] = edge[ok]

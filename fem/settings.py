@@ -49,6 +49,10 @@ class FootingSettings:
     #: flows at which the chosen criterion's capacity is also computed (each "dem", "associated" or
     #: ψ in degrees, like ``dilatancy``); () = none. Davis's rule makes the capacity depend on ψ.
     dilatancy_sensitivity: tuple[str | float, ...] = (0.0, "dem", 10.0, "associated")
+    #: -, mesh level of the ψ-sensitivity runs, every flow run on it (None = ``mesh_level``, where a
+    #: flow equal to the main run's shares that run); a coarser level's cost and error are measured
+    #: in fem/README.md.
+    sensitivity_mesh_level: int | None = None
 
     def __post_init__(self):
         if not _positive(self.width):
@@ -66,8 +70,11 @@ class FootingSettings:
             raise SettingsError("young", f"must be a positive modulus in Pa, got {self.young!r}")
         if self.poisson is not None and not (math.isfinite(self.poisson) and -1 < self.poisson < 0.5):
             raise SettingsError("poisson", f"must be in (-1, 0.5), got {self.poisson!r}")
-        if not (isinstance(self.mesh_level, int) and 0 <= self.mesh_level <= 8):
-            raise SettingsError("mesh_level", f"must be an integer in [0, 8], got {self.mesh_level!r}")
+        for name in ("mesh_level", "sensitivity_mesh_level"):
+            value = getattr(self, name)
+            if not (value is None and name == "sensitivity_mesh_level") and not (
+                    isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= 8):
+                raise SettingsError(name, f"must be an integer in [0, 8], got {value!r}")
         if not (_positive(self.max_settlement) and self.max_settlement < 1):
             raise SettingsError("max_settlement", f"must be in (0, 1), got {self.max_settlement!r}")
         if self.nonassociated not in ("davis", "potential"):

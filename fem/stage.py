@@ -224,14 +224,18 @@ def footing(settings: FootingSettings, criteria_json: dict, map_tasks=None) -> t
     tasks = [(name, "own", surfaces[name], elasticity, flows[name], h_edge, common) for name in runs]
     tasks += [(name, "equivalent", surfaces[name], elasticity, flows[name], h_edge, common)
               for name in runs if limit.lode_dependent(surfaces[name])]
-    # The chosen criterion at each flow of its ψ sensitivity: an own run, unless that flow is the
-    # main run's, or its geostatic state (the shared K0) lies outside the surface.
+    # The chosen criterion at each flow of its ψ sensitivity, on the mesh of
+    # settings.sensitivity_mesh_level: an own run, unless that flow is the main run's on the main
+    # mesh, or its geostatic state (the shared K0) lies outside the surface.
     sensitivity = _sensitivity_flows(settings, criteria_json, chosen)
+    level = settings.mesh_level if settings.sensitivity_mesh_level is None else settings.sensitivity_mesh_level
+    h_edge_flows = footing_mesh(settings.width, level, None, phi_deg=extent_phi).h_edge
+    common_flows = {**common, "mesh_level": level}
     same = {}  # flow index -> index of the flow whose run it shares (-1: the main run)
     for k, f in enumerate(sensitivity):
         if f.reason:
             continue
-        if f.dilatancy == psi:
+        if f.dilatancy == psi and level == settings.mesh_level:
             same[k] = -1
             continue
         first = next((j for j in range(k) if not sensitivity[j].reason and sensitivity[j].dilatancy == f.dilatancy), None)
@@ -243,7 +247,7 @@ def footing(settings: FootingSettings, criteria_json: dict, map_tasks=None) -> t
         except ValueError as err:
             sensitivity[k] = _Flow(f.label, f.dilatancy, reason=str(err))
             continue
-        tasks.append((k, "sensitivity", f.surface, elasticity, f.flow, h_edge, common))
+        tasks.append((k, "sensitivity", f.surface, elasticity, f.flow, h_edge_flows, common_flows))
     done = (map_tasks or (lambda fn, items: [fn(item) for item in items]))(_footing_task, tasks)
     own = {name: r for name, kind, r in done if kind == "own"}
     equivalents = {name: r for name, kind, r in done if kind == "equivalent"}
@@ -264,7 +268,7 @@ def footing(settings: FootingSettings, criteria_json: dict, map_tasks=None) -> t
         elif j == -1:  # the main run's flow
             flow_runs.append(SensitivityRun(f.label, f.dilatancy, records[0].result, records[0].limit))
         else:
-            load = limit.assemble(f.surface, f.flow, h_edge, common, extra[j], None)
+            load = limit.assemble(f.surface, f.flow, h_edge_flows, common_flows, extra[j], None)
             flow_runs.append(SensitivityRun(f.label, f.dilatancy, extra[j], load))
     first = records[0].result
     attrs = {
@@ -278,7 +282,7 @@ def footing(settings: FootingSettings, criteria_json: dict, map_tasks=None) -> t
         f"({min(phi_analysed, key=phi_analysed.get)}{', Davis' if davis else ''})",
         "dilatancy_dem_deg": np.nan if psi_dem is None else psi_dem,
         "dilatancy_clamped": int(psi_dem is not None and psi_dem < 0.0), "young": elasticity.young, "poisson": elasticity.poisson,
-        "mesh_level": settings.mesh_level, "max_settlement": settings.max_settlement,
+        "mesh_level": settings.mesh_level, "sensitivity_mesh_level": level, "max_settlement": settings.max_settlement,
         "comparison_source": ("matched to the chosen criterion in compression: " + ", ".join(derived))
         if derived else "criteria.json",
         "model_length": first.mesh.length, "model_depth": first.mesh.depth,

@@ -104,6 +104,9 @@ class Case:
     closed_form: float  #: Pa
     tolerance: float  #: relative
     make: Callable | None = None  #: builds the criterion; None = Tresca (φ = 0) or Mohr-Coulomb(φ, c)
+    #: run the plane-strain Mohr-Coulomb cross-check beside the own run (the general Lode-dependent
+    #: cases; a UST with B = 0, α1 = α2 is Mohr-Coulomb itself, which the MC cases already check)
+    cross_check: bool = False
 
 
 WIDTH = 2.0  #: m
@@ -172,13 +175,13 @@ CASES = (
     Case("ve_beta0_surcharge_phi30", 30.0, 0.0, _Q0, 0.0, False, _Q0 * prandtl_nq(30.0), 0.05,
          lambda: _ve_cone(30.0)),
     Case("ve_seed_shape_surcharge", 30.0, 0.0, 2 * _Q0, 0.0, False, 2 * _Q0 * prandtl_nq(_phi_ps(_ve_seed_shape)),
-         0.03, _ve_seed_shape),
+         0.03, _ve_seed_shape, cross_check=True),
     Case("ust_general_surcharge", 30.0, 0.0, 2 * _Q0, 0.0, False, 2 * _Q0 * prandtl_nq(_phi_ps(_ust_general)),
-         0.03, _ust_general),
+         0.03, _ust_general, cross_check=True),
     Case("lade_duncan_surcharge", 30.0, 0.0, 2 * _Q0, 0.0, False, 2 * _Q0 * prandtl_nq(_phi_ps(_lade_duncan)),
-         0.03, _lade_duncan),
+         0.03, _lade_duncan, cross_check=True),
     Case("matsuoka_nakai_surcharge", 30.0, 0.0, 2 * _Q0, 0.0, False,
-         2 * _Q0 * prandtl_nq(_phi_ps(_matsuoka_nakai)), 0.03, _matsuoka_nakai),
+         2 * _Q0 * prandtl_nq(_phi_ps(_matsuoka_nakai)), 0.03, _matsuoka_nakai, cross_check=True),
 )
 
 
@@ -203,7 +206,7 @@ def run_case(case: Case, level: int) -> dict:
     h_edge = footing_mesh(WIDTH, level, None, phi_deg=extent).h_edge
     # The stage's own path: the apex shift of the stress-free surface and its correction apply to
     # the self-weight case (γ > 0, q0 = c = 0) and vanish for the others.
-    result, limit = limit_load(surface, ELASTIC, None, h_edge, width=WIDTH, gamma=case.gamma,
+    result, limit = limit_load(surface, ELASTIC, None, h_edge, cross_check=case.cross_check, width=WIDTH, gamma=case.gamma,
                                surcharge=case.surcharge, rough=case.rough, K0=K0, mesh_level=level,
                                extent_phi_deg=extent, max_settlement=0.5)
     rel = limit.bearing_capacity / case.closed_form - 1.0

@@ -70,7 +70,7 @@ def test_missing_comparison_criterion_is_matched_to_the_chosen():
     d = criteria_json("MC")
     d.pop("criteria")
     settings = FootingSettings(gamma=0.0, surcharge=10e3, rough=False, dilatancy="associated", mesh_level=0,
-                               compare=("DP",), K0=0.5, max_settlement=0.002)
+                               compare=("DP",), K0=0.5, max_settlement=0.002, dilatancy_sensitivity=())
     ds, _ = footing(settings, d)
     assert list(ds.criterion.values) == ["MC", "DP"]
     assert "DP" in ds.attrs["comparison_source"]
@@ -103,7 +103,7 @@ def test_default_K0_is_inside_every_criterion_run():
     k_chosen = 1 - math.sin(math.radians(45.0))
     assert 3 * (1 - k_chosen) / (1 + 2 * k_chosen) > 1.26
     settings = FootingSettings(gamma=18e3, dilatancy="associated", mesh_level=0, compare=("DP",),
-                               max_settlement=1e-3)
+                               max_settlement=1e-3, dilatancy_sensitivity=())
     ds, _ = footing(settings, d)
     assert ds.attrs["K0"] == pytest.approx(1 - math.sin(math.radians(phi_dp)), rel=1e-9)
     assert "DP" in ds.attrs["K0_source"]
@@ -120,7 +120,7 @@ def test_negative_dem_dilatancy_is_clamped_to_critical_state(caplog):
     d = criteria_json("MC")
     d["dilatancy"] = {"psi_deg": -4.0}
     settings = FootingSettings(gamma=0.0, surcharge=10e3, rough=False, dilatancy="dem", mesh_level=0,
-                               compare=(), K0=0.5, max_settlement=1e-3)
+                               compare=(), K0=0.5, max_settlement=1e-3, dilatancy_sensitivity=())
     with caplog.at_level("WARNING", logger="fem.stage"):
         ds, _ = footing(settings, d)
     assert float(ds.dilatancy_angle[0]) == 0.0
@@ -134,7 +134,7 @@ def test_negative_dem_dilatancy_is_clamped_to_critical_state(caplog):
 def test_a_curve_without_a_limit_load_reports_no_bearing_capacity():
     # stopped long before failure: only a lower bound exists, and it must not pass for q_u
     settings = FootingSettings(gamma=0.0, surcharge=10e3, rough=False, dilatancy="associated", mesh_level=0,
-                               compare=(), K0=0.5, max_settlement=0.002)
+                               compare=(), K0=0.5, max_settlement=0.002, dilatancy_sensitivity=())
     ds, _ = footing(settings, criteria_json("MC"))
     assert int(ds.limit_reached.sel(criterion="MC")) == 0
     assert np.isnan(float(ds.bearing_capacity.sel(criterion="MC")))
@@ -144,6 +144,7 @@ def test_a_curve_without_a_limit_load_reports_no_bearing_capacity():
 
 
 def test_worker_processes_give_the_same_results(run):
+    # bit for bit: no step of a run may depend on the process (e.g. on the BLAS threads of a matmul)
     ds, _ = run
     settings = FootingSettings(gamma=0.0, surcharge=10e3, rough=False, dilatancy="associated", mesh_level=0,
                                compare=("MC", "DP"), K0=0.5)
@@ -155,7 +156,7 @@ def test_worker_processes_give_the_same_results(run):
         return [out[k] for k in range(len(items))]
 
     parallel, vtu = footing(settings, criteria_json("MC"), map_tasks=in_processes)
-    for name in ("bearing_capacity", "pressure", "settlement", "newton_iterations"):
+    for name in ("bearing_capacity", "pressure", "settlement", "newton_iterations", "sensitivity_capacity"):
         xr.testing.assert_identical(parallel[name], ds[name])
     assert vtu.cells[0].data.shape[0] == int(ds.elements)
 
@@ -164,7 +165,7 @@ def test_a_criteria_file_without_elastic_block_takes_young_and_poisson_from_the_
     d = criteria_json("MC")
     d.pop("elastic")
     quick = dict(gamma=0.0, surcharge=10e3, rough=False, dilatancy="associated", mesh_level=0, compare=(),
-                 K0=0.5, max_settlement=0.002)
+                 K0=0.5, max_settlement=0.002, dilatancy_sensitivity=())
     with pytest.raises(FootingInputError, match="young"):
         footing(FootingSettings(**quick), d)
     ds, _ = footing(FootingSettings(young=30e6, poisson=0.3, **quick), d)
@@ -216,3 +217,30 @@ def test_a_flow_that_cannot_be_resolved_is_nan_with_its_reason():
     assert "sensitivity_capacity" not in footing(
         FootingSettings(gamma=0.0, surcharge=10e3, rough=False, dilatancy="associated", mesh_level=0, compare=(),
                         K0=0.5, max_settlement=0.002, dilatancy_sensitivity=()), d)[0]
+
+
+def test_the_sensitivity_runs_on_its_own_mesh_level():
+    # main runs at level 1, the flows at level 0: the associated flow is then its own run, not the main one's
+    tasks = []
+
+    def recording(fn, items):
+        tasks.extend(items)
+        return [fn(item) for item in items]
+
+    settings = FootingSettings(gamma=0.0, surcharge=10e3, rough=False, dilatancy="associated", mesh_level=1,
+                               compare=(), K0=0.5, max_settlement=0.002, dilatancy_sensitivity=("associated",),
+                               sensitivity_mesh_level=0)
+    ds, _ = footing(settings, criteria_json("MC"), map_tasks=recording)
+    (main,) = [t for t in tasks if t[1] == "own"]
+    (flow,) = [t for t in tasks if t[1] == "sensitivity"]
+    assert (main[6]["mesh_level"], flow[6]["mesh_level"]) == (1, 0) and flow[5] > main[5]  # h_edge
+    assert ds.attrs["sensitivity_mesh_level"] == 0 and ds.attrs["mesh_level"] == 1
+    assert float(ds.sensitivity_wall_time[0]) != float(ds.wall_time.sel(criterion="MC"))
+
+
+@pytest.mark.parametrize("value", [-1, 9, 1.5, True])
+def test_a_bad_sensitivity_mesh_level_names_the_field(value):
+    from fem.settings import SettingsError
+
+    with pytest.raises(SettingsError, match="sensitivity_mesh_level"):
+        FootingSettings(sensitivity_mesh_level=value)
