@@ -174,8 +174,9 @@ def _inverse(M, out):
 
 
 @jit
-def _xi(C, C_inv, dlam, H, out):
-    """Ξ = (C + Δλ H)⁻¹ into ``out`` (C⁻¹ where H = 0); False where it does not exist."""
+def _xi(C, C_inv, dlam, H, out, work):
+    """Ξ = (C + Δλ H)⁻¹ into ``out`` (C⁻¹ where H = 0; ``work`` (3, 3) is overwritten); False where
+    it does not exist."""
     planar = True
     for i in range(3):
         for j in range(3):
@@ -184,8 +185,10 @@ def _xi(C, C_inv, dlam, H, out):
     if planar:
         out[:, :] = C_inv
         return True
-    M = C + dlam * H
-    return _inverse(M, out)
+    for i in range(3):
+        for j in range(3):
+            work[i, j] = C[i, j] + dlam * H[i, j]
+    return _inverse(work, out)
 
 
 @jit
@@ -202,23 +205,16 @@ def _residual(par, C, t, x, lam, strain_scale, scale, r1, g, H):
 
 
 @jit
-def _newton(par, C, C_inv, t, scale, sigma, dlam, max_iter, line_search, g, H):
+def _newton(par, C, C_inv, t, scale, sigma, dlam, max_iter, line_search, g, H, vectors, Xi, H_y):
     """Closest-point Newton from (σ, Δλ) for one point: σ in place; returns (Δλ, converged, iterations).
 
-    ∇F and ∇²F at the returned σ are left in ``g`` and ``H``.
+    ∇F and ∇²F at the returned σ are left in ``g`` and ``H``; ``vectors`` (7, 3), ``Xi`` and
+    ``H_y`` (3, 3) are work space (allocated once per call of :func:`closest_point`, not per point).
     """
     strain_scale = 1e-300
     for i in range(3):
         strain_scale = max(strain_scale, abs(C[i, 0] * t[0] + C[i, 1] * t[1] + C[i, 2] * t[2]) + 1e-300)
-    r1 = np.empty(3)
-    Xi = np.empty((3, 3))
-    Xr = np.empty(3)
-    Xn = np.empty(3)
-    dsig = np.empty(3)
-    y = np.empty(3)
-    r1_y = np.empty(3)
-    g_y = np.empty(3)
-    H_y = np.empty((3, 3))
+    r1, Xr, Xn, dsig, y, r1_y, g_y = vectors[0], vectors[1], vectors[2], vectors[3], vectors[4], vectors[5], vectors[6]
     f, merit = _residual(par, C, t, sigma, dlam, strain_scale, scale, r1, g, H)
     for it in range(1, max_iter + 1):
         if it > 1 and abs(f) <= F_TOLERANCE * scale:
@@ -227,7 +223,7 @@ def _newton(par, C, C_inv, t, scale, sigma, dlam, max_iter, line_search, g, H):
                 worst = max(worst, abs(r1[i]))
             if worst <= 1e-12 * strain_scale:
                 return dlam, True, it
-        if not _xi(C, C_inv, dlam, H, Xi):
+        if not _xi(C, C_inv, dlam, H, Xi, H_y):  # H_y is free until the line search
             return dlam, False, it
         gXr = gXn = 0.0
         for i in range(3):
@@ -282,11 +278,15 @@ def closest_point(trial, scale, C, par, max_iter, line_search):
     g_tip = np.empty(3)
     H_tip = np.empty((3, 3))
     tip = np.full(3, par[TIP])
+    vectors = np.empty((7, 3))
+    Xi_work = np.empty((3, 3))
+    H_y = np.empty((3, 3))
     iterations = 0
     for m in range(n):
         t = trial[m]
         sigma[:] = t
-        dlam, converged, it = _newton(par, C, C_inv, t, scale[m], sigma, 0.0, max_iter, line_search, g, H)
+        dlam, converged, it = _newton(par, C, C_inv, t, scale[m], sigma, 0.0, max_iter, line_search, g, H,
+                                      vectors, Xi_work, H_y)
         iterations = max(iterations, it)
         if not converged:
             surface(par, tip, g_tip, H_tip)
@@ -296,9 +296,9 @@ def closest_point(trial, scale, C, par, max_iter, line_search):
                 den += g_tip[i] * g_tip[i]
             sigma[:] = tip
             dlam, converged, it = _newton(par, C, C_inv, t, scale[m], sigma, max(num / den, 0.0), max_iter,
-                                          line_search, g, H)
+                                          line_search, g, H, vectors, Xi_work, H_y)
             iterations = max(iterations, it)
-        if not converged or not _xi(C, C_inv, dlam, H, Xi):
+        if not converged or not _xi(C, C_inv, dlam, H, Xi, H_tip):
             stress[m, :] = math.nan
             tangent[m, :, :] = math.nan
             continue
