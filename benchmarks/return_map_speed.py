@@ -1,12 +1,11 @@
-"""Return mapping of the smooth cones: one pass through the invariants for F, ∇F, ∇²F, against three.
+"""Return mapping of the rounded smooth cones: the compiled per-point kernel against the vectorised return.
 
 A short own run of a verification case (level 0) records the trial stresses of its stress
-updates; the last recorded ones are then returned twice, alternately, in this one process: with
-the criterion as it is (``value_and_gradient`` / ``value_gradient_hessian``: the invariants and
-the section once per point and iterate) and behind a proxy that offers only ``yield_function``,
-``gradient`` and ``hessian`` (each its own pass, as the return mapping had before). The results
-must be identical to the last bit; the figure is the CPU-time ratio, which the load of a shared
-machine affects little because both halves run interleaved.
+updates; the last recorded plastic ones are then returned by both, alternately, in this one
+process: :func:`fem.return_map._smooth_closest_point` (the kernel of :mod:`fem.smooth_return`)
+and :func:`fem.return_map.smooth_closest_point_vectorised` (its oracle). The stresses must agree
+to 1e-11 of the stress level and the tangents to 1e-9; the figure is the CPU-time ratio, which
+the load of a shared machine affects little because both halves run interleaved.
 
     python -m benchmarks.return_map_speed [--cases ve_seed_shape_surcharge,lade_duncan_surcharge]
         [--increments 8] [--calls 30] [--repeat 3] [--out DIR] [--smoke]
@@ -25,17 +24,8 @@ from benchmarks.harness import argument_parser, write_result
 from fem import verify
 from fem.limit import run
 from fem.mesh import footing_mesh
-from fem.return_map import return_map
-
-
-class SeparateEvaluations:
-    """The criterion's interface without its combined evaluations."""
-
-    def __init__(self, criterion):
-        self._c = criterion
-        self.smooth = getattr(criterion, "smooth", False)
-        self.attraction = criterion.attraction
-        self.yield_function, self.gradient, self.hessian = criterion.yield_function, criterion.gradient, criterion.hessian
+from fem.return_map import (PLASTIC_THRESHOLD, _smooth_closest_point, _stress_level,
+                            smooth_closest_point_vectorised)
 
 
 def recorded_trials(case_name: str, increments: int):
@@ -75,28 +65,37 @@ def main(argv=None):
     rows = {}
     for name in args.cases.split(","):
         criterion, trials = recorded_trials(name, args.increments)
-        separate = SeparateEvaluations(criterion)
-        sample = trials[-args.calls:]
-        combined_s = separate_s = 0.0
+        sample = []
+        for trial in trials[-args.calls:]:
+            scale = _stress_level(trial, None, criterion)
+            plastic = criterion.yield_function(trial) > PLASTIC_THRESHOLD * scale
+            sample.append((trial[plastic], scale[plastic]))
+        kernel_s = vectorised_s = 0.0
+        worst_stress = worst_tangent = 0.0
+        _smooth_closest_point(sample[0][0], criterion, verify.ELASTIC, sample[0][1])  # load the compiled code
         for _ in range(args.repeat):
-            for trial in sample:
+            for t, scale in sample:
                 t0 = time.process_time()
-                a = return_map(trial, criterion, verify.ELASTIC, None)
-                combined_s += time.process_time() - t0
+                a = _smooth_closest_point(t, criterion, verify.ELASTIC, scale)
+                kernel_s += time.process_time() - t0
                 t0 = time.process_time()
-                b = return_map(trial, separate, verify.ELASTIC, None)
-                separate_s += time.process_time() - t0
-                if not (np.array_equal(a.stress, b.stress, equal_nan=True)
-                        and np.array_equal(a.tangent, b.tangent, equal_nan=True)):
-                    raise AssertionError(f"{name}: the combined evaluations changed the returned stresses")
-        plastic = float(np.mean([np.count_nonzero(criterion.yield_function(t) > 0.0) for t in sample]))
+                b = smooth_closest_point_vectorised(t, criterion, verify.ELASTIC, scale)
+                vectorised_s += time.process_time() - t0
+                worst_stress = max(worst_stress, float(np.max(np.abs(a[0] - b[0]).max(axis=1) / scale, initial=0.0)))
+                worst_tangent = max(worst_tangent, float(np.max(np.abs(a[1] - b[1]), initial=0.0)))
+        if not (worst_stress < 1e-11 and worst_tangent < 1e-9):
+            raise AssertionError(f"{name}: kernel and vectorised return differ (stress {worst_stress:.3g} of the "
+                                 f"stress level, tangent {worst_tangent:.3g})")
+        plastic = float(np.mean([t.shape[0] for t, _ in sample]))
         rows[name] = {"criterion": criterion.name, "calls": len(sample), "repeat": args.repeat,
-                      "points": int(sample[0].shape[0]), "plastic_points": plastic,
-                      "combined_cpu_s": combined_s, "separate_cpu_s": separate_s,
-                      "ratio": combined_s / separate_s, "bit_identical": True}
-        print(f"{name:<28}{criterion.name:>4}  {len(sample)}×{args.repeat} returns of {sample[0].shape[0]} points "
-              f"(~{plastic:.0f} plastic): combined {combined_s:.2f} s, separate {separate_s:.2f} s CPU, "
-              f"ratio {combined_s / separate_s:.3f}, bit-identical  (load {load:.1f})")
+                      "points": int(trials[-1].shape[0]), "plastic_points": plastic,
+                      "kernel_cpu_s": kernel_s, "vectorised_cpu_s": vectorised_s,
+                      "ratio": kernel_s / vectorised_s, "max_stress_difference": worst_stress,
+                      "max_tangent_difference": worst_tangent}
+        print(f"{name:<28}{criterion.name:>4}  {len(sample)}×{args.repeat} returns of ~{plastic:.0f} plastic of "
+              f"{trials[-1].shape[0]} points: kernel {kernel_s:.3f} s, vectorised {vectorised_s:.2f} s CPU, "
+              f"ratio {kernel_s / vectorised_s:.3f}; stresses within {worst_stress:.1e} of the stress level  "
+              f"(load {load:.1f})")
     write_result(args, "return_map_speed.json", {"cases": rows, "load_average": load, "blas_threads": BLAS_THREADS})
     return 0
 
