@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.harness import argument_parser, machine, write_result
+from benchmarks.harness import argument_parser, git_commit, machine, write_result
 
 CHUNK = 1000
 ENERGY_INTERVAL = 100
@@ -258,7 +258,8 @@ def main(argv=None) -> int:
     rebuilds_per_step = (rate.rebuilds - state.rebuilds) / (REBUILD_STEPS if not args.smoke else 100)
     phases(state, control, args.repeats, meter)
     raw = dict(meter.values, _repeats=args.repeats)
-    result = dict(benchmark="dem_step_profile", n=state.n, repeats=args.repeats, candidate_pairs=int(len(state.pair_i)),
+    result = dict(benchmark="dem_step_profile", commit=git_commit(), n=state.n, repeats=args.repeats,
+                  candidate_pairs=int(len(state.pair_i)),
                   energy_interval=ENERGY_INTERVAL, chunk=CHUNK, machine=machine(), rebuilds_per_step=rebuilds_per_step,
                   wall_clock=dict(raw_s=raw, per_step_s=breakdown(raw, rebuilds_per_step)))
     if args.callgrind:

@@ -29,13 +29,13 @@ import platform
 import resource
 import shutil
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks.dem_compile import cold_and_cached
 from benchmarks.harness import argument_parser, write_result
 from dem.engine import WallControl, advance, permute_particles
 from dem.jit import set_threads
@@ -52,28 +52,6 @@ P0 = 300e3
 CHUNK = 1000
 ENERGY_INTERVAL = 100
 
-#: run with ``python -c`` in the repository root (its folder is then the first on the import path)
-COMPILE_PROBE = r"""
-import time, json
-t0 = time.perf_counter()
-import numpy as np
-from dem.engine import make_state, advance, WallControl
-from dem.contact import law_vector
-from dem.params import ContactLaw
-from dem.measure import measure
-t_import = time.perf_counter() - t0
-law = law_vector(ContactLaw(young=800e6, friction_deg=22.0, rolling_beta=0.6, density=2650.0))
-pos = np.array([[0.0, 0, 0], [1.99e-3, 0, 0]])
-s = make_state(pos, np.array([1e-3, 1e-3]), [-2e-3, 4e-3, -2e-3, 2e-3, -2e-3, 2e-3], law, dt=1e-8)
-t0 = time.perf_counter()
-c0 = time.process_time()
-advance(s, 1, WallControl.stress(1e5, max_velocity=0.01), energy_interval=1)
-measure(s)
-print(json.dumps(dict(import_s=t_import, first_call_s=time.perf_counter() - t0,
-                      first_call_cpu_s=time.process_time() - c0)))
-"""
-
-
 def sample_for(n: int, seed: int, log) -> tuple[object, dict]:
     cache = Path(tempfile.gettempdir()) / "truetriaxial-dem-bench" / f"chende_n{n}_seed{seed}.pkl"
     if cache.exists():
@@ -85,18 +63,6 @@ def sample_for(n: int, seed: int, log) -> tuple[object, dict]:
     with open(cache, "wb") as f:
         pickle.dump((state, info), f)
     return state, info
-
-
-def compile_times() -> dict:
-    """First-call time in fresh processes: with an empty Numba cache (compilation) and warm."""
-    out = {}
-    with tempfile.TemporaryDirectory() as empty:
-        env = dict(os.environ, NUMBA_CACHE_DIR=empty)
-        for label in ("cold", "cached"):
-            res = subprocess.run([sys.executable, "-c", COMPILE_PROBE], env=env, capture_output=True, cwd=ROOT,
-                                 text=True, check=True)
-            out[label] = json.loads(res.stdout.strip().splitlines()[-1])
-    return out
 
 
 def time_engine(state, steps: int, threads: int, order: str = "cell") -> dict:
@@ -212,7 +178,7 @@ def run_one(n: int, args) -> dict:
                           "measured in one run"),
     )
     if not args.no_compile_probe:
-        result["compile"] = compile_times()
+        result["compile"] = cold_and_cached(ROOT)
         args.no_compile_probe = True  # once per run
     orders = str(args.order).split(",")
     runs = {t: [] for t in threads}

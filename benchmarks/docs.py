@@ -96,6 +96,27 @@ def dem_step_profile(results: Path) -> str:
     return note + _table(header, rows)
 
 
+def dem_compile(results: Path) -> str:
+    """A cold start: the first call compiled from an empty Numba cache, this engine and the one
+    it was compared with, best of the alternating repeats, and where the CPU time went."""
+    d = _load(results, "dem_compile.json")
+    labels = {"this tree": "this engine", "against": "the engine before"}
+    parts = ("inline", "wrappers", "llvm_optimisation", "llvm_code_generation")
+    rows = []
+    for label, s in d["summary"].items():
+        split = s["split_cpu_s_of_best"]
+        rest = s["best_cold_cpu_s"] - sum(split.get(k, 0.0) for k in parts)
+        met = "met" if s["best_cold_cpu_s"] <= THROUGHPUT_GOALS["compile_s"] else "**not met**"
+        rows.append([labels.get(label, label), f"{s['best_cold_cpu_s']:.1f}",
+                     ", ".join(f"{x:.1f}" for x in s["cold_cpu_s"]), f"{s['compilations']}"]
+                    + [f"{split[k]:.2f}" if k in split else "" for k in parts]
+                    + [f"{rest:.2f}", f"{s['cached_cpu_s']:.2f}", f"≤ {THROUGHPUT_GOALS['compile_s']:g} s {met}"])
+    return (f"First `advance` and `measure` in a fresh process, {d['repeats']} alternating repeats; CPU seconds.\n\n"
+            + _table(["engine", "best", "all repeats", "compilations", "Numba inlining", "wrappers",
+                      "LLVM optimisation", "LLVM code generation", "Numba typing and lowering (rest)",
+                      "from the cache", "goal"], rows))
+
+
 def dem_throughput(results: Path) -> str:
     rows = []
     for n, goal in ((2000, "vs_yade_2000"), (8000, "vs_yade_8000")):
@@ -618,7 +639,8 @@ def provenance(results: Path, names: list[str]) -> str:
 
 
 TABLES = {
-    "dem_throughput": dem_throughput, "dem_step_profile": dem_step_profile, "cd_path_vs_yade": cd_path_vs_yade, "apparatus_paths": apparatus_paths,
+    "dem_throughput": dem_throughput, "dem_step_profile": dem_step_profile, "dem_compile": dem_compile,
+    "cd_path_vs_yade": cd_path_vs_yade, "apparatus_paths": apparatus_paths,
     "criteria_evaluation": criteria_evaluation, "speed_vs_error": speed_vs_error, "feature_costs": feature_costs,
     "feature_costs_seed2": feature_costs_seed2, "apparatus_rate": apparatus_rate, "fem_mesh_study": fem_mesh_study,
     "fem_verification": fem_verification,
