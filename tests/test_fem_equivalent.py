@@ -124,12 +124,17 @@ def test_corresponding_states_of_the_apex_shift():
 def test_a_lode_dependent_surface_carries_its_plane_strain_mohr_coulomb_load():
     # The claim the stage falls back on: at a plane-strain limit state an isotropic criterion acts
     # as Mohr-Coulomb with its plane-strain angle. VE (Davis-reduced, associated) against that MC,
-    # both to their plateau, surcharge only; and both against Prandtl's q0·N_q.
+    # both to their plateau, surcharge only; and both against Prandtl's q0·N_q. VE as the own runs
+    # analyse it: its tip rounded by δ = 1e-3·q0 (10 Pa; q_u moves by at most δ(N_q − 1), 0.1 %).
+    from fem.limit import analysed_surface, apex_rounding
+
     surface = davis_equivalent(VE, 4.77).criterion
     phi = plane_strain_friction_angle(surface)[0]
     kw = dict(width=2.0, gamma=0.0, surcharge=10e3, rough=False, K0=0.7, mesh_level=0, extent_phi_deg=phi,
               max_settlement=0.5)
-    own = analyse_footing(SoilModel(criterion=surface, elasticity=ELASTIC), **kw)
+    rounded = analysed_surface(surface, 0.0, apex_rounding(surface, 0.0, 10e3, None))
+    assert rounded.delta == pytest.approx(10.0)
+    own = analyse_footing(SoilModel(criterion=rounded, elasticity=ELASTIC), **kw)
     mc = analyse_footing(SoilModel(criterion=cr.MohrCoulomb(phi_deg=phi), elasticity=ELASTIC), **kw)
     assert own.limit_reached and mc.limit_reached
     assert own.bearing_capacity == pytest.approx(mc.bearing_capacity, rel=5e-3)
