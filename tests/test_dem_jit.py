@@ -119,3 +119,23 @@ def test_with_no_writable_cache_folder_dem_still_imports_and_runs_uncached(tmp_p
     assert where.startswith("'None'") and "no writable folder for Numba's cache" in where
     assert areas == "[6.0, 3.0, 2.0]"
     assert not list(tmp_path.rglob("*.nbi"))
+
+
+def test_only_private_loops_lack_the_python_wrapper():
+    """A function compiled by ``inner_jit`` has no Python wrapper: called from Python it crashes the
+    interpreter. Such functions must be private and never the compiled entry points Python calls."""
+    from numba.core.registry import CPUDispatcher
+
+    from dem import kernels, neighbours
+
+    inner = {name for module in (kernels, neighbours) for name, d in vars(module).items()
+             if isinstance(d, CPUDispatcher) and d.targetoptions.get("no_cpython_wrapper")}
+    assert inner >= {"_pair_range", "_move_range", "_energy_range", "_scan_pairs", "_carry_history"}
+    assert all(name.startswith("_") for name in inner)
+    # Python calls these: the engine, the tests (each_chunk.py_func calls _chunk_task), the profile
+    called_from_python = {"advance_kernel", "each_chunk", "_chunk_task", "_rebuilt", "build_verlet",
+                          "transposed_index", "cell_grid", "needs_rebuild", "contact_elastic_energy",
+                          "servo_wall_velocity", "wall_areas"}
+    for name in called_from_python:
+        d = getattr(kernels, name, None) or getattr(neighbours, name)
+        assert not d.targetoptions.get("no_cpython_wrapper"), name
