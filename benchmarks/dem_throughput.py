@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.dem_compile import cold_and_cached
-from benchmarks.harness import argument_parser, write_result
+from benchmarks.harness import argument_parser, git_commit, write_result
 from dem.engine import WallControl, advance, permute_particles
 from dem.jit import set_threads
 from dem.measure import coordination_number, measure, touching
@@ -166,7 +166,8 @@ def run_one(n: int, args) -> dict:
     t_sample = time.perf_counter() - t0
     m = measure(state)
     result = dict(
-        benchmark="dem_throughput", n=state.n, steps=steps, chunk=CHUNK, energy_interval=ENERGY_INTERVAL,
+        benchmark="dem_throughput", commit=git_commit(), n=state.n, steps=steps, chunk=CHUNK,
+        energy_interval=ENERGY_INTERVAL,
         dt=state.dt, damping=state.damping, skin=state.skin, p0=P0,
         sample=dict(porosity=m.porosity, coordination=coordination_number(state),
                     coordination_mechanical=coordination_number(state, exclude_rattlers=True),
