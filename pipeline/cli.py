@@ -372,6 +372,9 @@ def run_stage(args) -> int:
                 except OSError:
                     pass
             raise
+        finally:
+            if run is not None:
+                run.close()
         compose.record_stages(record, run.dir, args.command)
     return 0
 

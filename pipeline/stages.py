@@ -17,6 +17,11 @@ others, all K × paths in parallel). Each sample and path keeps its own hash, so
 the ones already stored. The family datasets then label the paths ``<name>_s<seed>`` with the
 coordinates ``path_name`` and ``sample_seed`` along ``path``; the fit pools the failure states of
 all samples. The calibration CDs stay on the first sample.
+
+One :class:`~pipeline.execute.WorkerPool` serves every stage of a :class:`Run` (a worker's start-up
+is paid once per run, not per stage), and ``pipeline all`` hands the paths of the meridian,
+deviatoric and calibration stages to it as one batch, the longest first, so that no stage waits
+for its last path while a worker idles.
 """
 from __future__ import annotations
 
@@ -44,7 +49,7 @@ from pipeline import progress as progress_mod
 from pipeline.calibrate import calibrate as calibrate_material
 from pipeline.calibrate import calibration_hash
 from pipeline.config import ConfigError, RunConfig, lab_curve_path, read_lab_curve
-from pipeline.execute import run_tasks
+from pipeline.execute import WorkerPool, run_tasks
 from pipeline.report import ReportInputs, write_report
 from pipeline.run_dir import KPA, RunDirectory, RunOptions
 from pipeline.store import digest
@@ -88,6 +93,11 @@ class Run:
         if self.log is None:
             self.log = progress_mod.Log(Path(self.options.out) / "pipeline.log", quiet=self.options.quiet)
         self.wall_times: dict[str, float] = {}
+        self.pool = WorkerPool(self.options.workers)
+
+    def close(self) -> None:
+        """End the worker processes (after the running tasks)."""
+        self.pool.close()
 
     def run(self, stage: str):
         """Run ``stage`` and what it needs (whatever is not up to date)."""
@@ -155,7 +165,7 @@ class Run:
             found[seed] = ds
             self.log.info(messages.done("sample", name))
 
-        run_tasks(sample_task, tasks, on_done=finished, workers=self.options.workers, scheduler=self.options.scheduler)
+        run_tasks(sample_task, tasks, on_done=finished, scheduler=self.options.scheduler, pool=self.pool)
         self._timed("sample", t0)
         return found
 
@@ -171,13 +181,9 @@ class Run:
                 self.log.info(messages.up_to_date(family))
                 return ds
         specs = d.family_specs(family)
-        if not specs:
-            raise StageFailed(f"{family}: no paths selected")
         seeds = d.seeds()
-        samples = self.samples()
+        jobs = self._family_jobs(family)
         t0 = time.perf_counter()
-        jobs = {d.path_key(spec.name, seed): (samples[seed], spec, d.hash_path(spec, family, seed))
-                for seed in seeds for spec in specs}
         done = self._run_paths(family, jobs, d.limit(family), force=self._forced(family))
         if len(seeds) == 1:
             combined = concat_paths([done[s.name] for s in specs])
@@ -194,6 +200,16 @@ class Run:
         self._timed(family, t0)
         return combined
 
+    def _family_jobs(self, family: str) -> dict[str, tuple]:
+        """Path key -> (sample, spec, hash) of every path of ``family`` on every sample."""
+        d = self.dir
+        specs = d.family_specs(family)
+        if not specs:
+            raise StageFailed(f"{family}: no paths selected")
+        samples = self.samples()
+        return {d.path_key(spec.name, seed): (samples[seed], spec, d.hash_path(spec, family, seed))
+                for seed in d.seeds() for spec in specs}
+
     def meridian(self) -> xr.Dataset:
         return self.paths("meridian")
 
@@ -203,27 +219,42 @@ class Run:
     def _run_paths(self, stage: str, jobs: dict, limit: float, *, force: bool) -> dict[str, xr.Dataset]:
         """One dataset per path name of ``jobs`` (name -> (sample, spec, hash)): the stored
         ``paths/<name>.nc`` where current, the others run in parallel and stored as each finishes."""
-        done: dict[str, xr.Dataset] = {}
-        tasks = {}
+        return self._run_path_batches([(stage, jobs, limit, force)])[stage]
+
+    def _run_path_batches(self, batches: list[tuple]) -> dict[str, dict[str, xr.Dataset]]:
+        """:meth:`_run_paths` of several stages ``(stage, jobs, limit, force)`` with one call of the
+        workers: stage -> path name -> dataset."""
+        done: dict[str, dict[str, xr.Dataset]] = {}
+        tasks, owner = {}, {}
         progress_dir = Path(self.options.out) / "progress"
-        for name, (sample_ds, spec, h) in jobs.items():
-            ds = None if force else self.store.get_dataset(f"paths/{name}.nc", h)
-            if ds is not None:
-                done[name] = ds
-                continue
-            tasks[name] = (sample_ds, spec, self.config.contact, self.config.loading, limit,
-                           str(progress_dir / f"{name}.json"))
-        if done:
-            self.log.info(messages.paths_kept(stage, done))
+        for stage, jobs, limit, force in batches:
+            done[stage], kept = {}, {}
+            for name, (sample_ds, spec, h) in jobs.items():
+                ds = self.dir.remembered(f"paths/{name}.nc", h)  # run earlier in this invocation
+                if ds is None and not force:
+                    ds = kept[name] = self.store.get_dataset(f"paths/{name}.nc", h)
+                if ds is not None:
+                    done[stage][name] = ds
+                    continue
+                tasks[name] = (sample_ds, spec, self.config.contact, self.config.loading, limit,
+                               str(progress_dir / f"{name}.json"))
+                owner[name] = stage, h
+            kept = {name: ds for name, ds in kept.items() if ds is not None}
+            if kept:
+                self.log.info(messages.paths_kept(stage, kept))
+        # the longest paths (largest strain limit) first: the last ones to finish are short ones
+        order = sorted(tasks, key=lambda name: -tasks[name][4])
 
         def finished(key, ds):
-            self.store.put_dataset(f"paths/{key}.nc", ds, jobs[key][2])
-            done[key] = ds
+            stage, h = owner[key]
+            self.store.put_dataset(f"paths/{key}.nc", ds, h)
+            self.dir.keep(f"paths/{key}.nc", h, ds)
+            done[stage][key] = ds
             self.log.info(messages.path_done(stage, key))
 
-        with progress_mod.PathMonitor(progress_dir, list(tasks), self.log):
-            run_tasks(path_task, tasks, on_done=finished, workers=self.options.workers,
-                      scheduler=self.options.scheduler)
+        with progress_mod.PathMonitor(progress_dir, order, self.log):
+            run_tasks(path_task, {name: tasks[name] for name in order}, on_done=finished,
+                      scheduler=self.options.scheduler, pool=self.pool)
         return done
 
     def calibration(self) -> xr.Dataset:
@@ -242,19 +273,51 @@ class Run:
             if ds is not None:
                 return ds
         t0 = time.perf_counter()
-        reused, jobs = {}, {}
+        reused = {}
         for name, p0 in zip(names, levels):
-            if p0 == self.config.sample.p0 and "CD" in self.config.paths.meridian:
+            if self._calibration_reuses_meridian(p0):
                 first = self.paths("meridian").sel(path=[d.path_label("CD")])
                 reused[name] = first.drop_vars(["path_name", "sample_seed"], errors="ignore").assign_coords(path=[name])
-            else:
-                jobs[name] = (self.sample(p0), dataclasses.replace(cd, name=name), d.hash_calibration_path(p0))
-        done = {**reused, **self._run_paths("calibration", jobs, d.limit("meridian"),
+        done = {**reused, **self._run_paths("calibration", self._calibration_jobs(), d.limit("meridian"),
                                             force=self._forced("calibration"))}
         combined = concat_paths([done[n] for n in names])
         self.store.put_dataset("calibration.nc", combined, h)
         self._timed("calibration", t0)
         return combined
+
+    def _calibration_reuses_meridian(self, p0: float) -> bool:
+        return p0 == self.config.sample.p0 and "CD" in self.config.paths.meridian
+
+    def _calibration_jobs(self) -> dict[str, tuple]:
+        """Path key -> (sample, spec, hash) of the calibration CDs not taken from the meridian stage."""
+        d = self.dir
+        cd = dataclasses.replace(MERIDIAN_PATHS["CD"], family="custom")
+        return {name: (self.sample(p0), dataclasses.replace(cd, name=name), d.hash_calibration_path(p0))
+                for name, p0 in zip(d.calibration_names(), self.config.paths.calibration_p0)
+                if not self._calibration_reuses_meridian(p0)}
+
+    def _all_paths(self) -> None:
+        """Every path that the meridian, deviatoric and calibration stages will run, as one batch.
+
+        The workers start first, so that they import and load their kernels while this process
+        consolidates the samples.
+        """
+        d = self.dir
+        batches = []
+        for stage, name, h in (("meridian", "meridian.nc", d.hash_family("meridian")),
+                               ("deviatoric", "deviatoric.nc", d.hash_family("deviatoric")),
+                               ("calibration", "calibration.nc", d.hash_calibration())):
+            if self._forced(stage) or not self.store.is_current(name, h):
+                batches.append(stage)
+        if not batches:
+            return
+        if self.options.scheduler is None:
+            self.pool.start()
+        work = [(stage, self._calibration_jobs() if stage == "calibration" else self._family_jobs(stage),
+                 d.limit("meridian" if stage == "calibration" else stage), self._forced(stage)) for stage in batches]
+        t0 = time.perf_counter()
+        self._run_path_batches(work)
+        self._timed(" + ".join(batches), t0)
 
     # -- fit and fem -------------------------------------------------------------------------
     def fit(self) -> tuple[xr.Dataset, dict]:
@@ -307,8 +370,7 @@ class Run:
         """``[fn(item) for item in items]`` on the local worker processes (the FEM's analyses:
         independent, one-threaded, and small to ship, so never sent to a cluster)."""
         results = {}
-        run_tasks(fn, {k: (item,) for k, item in enumerate(items)}, on_done=results.__setitem__,
-                  workers=self.options.workers)
+        run_tasks(fn, {k: (item,) for k, item in enumerate(items)}, on_done=results.__setitem__, pool=self.pool)
         return [results[k] for k in range(len(items))]
 
     def verify(self) -> list[dict]:
@@ -350,6 +412,7 @@ class Run:
                                   log=self.log.info)
 
     def all(self) -> Path:
+        self._all_paths()
         self.fem()
         return self.report()
 

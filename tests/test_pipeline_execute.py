@@ -106,3 +106,20 @@ def test_workers_of_a_killed_run_exit(tmp_path):
             break
         time.sleep(0.1)
     assert not _alive(worker)
+
+
+def test_a_kept_pool_serves_several_calls_and_replaces_a_worker_killed_while_idle():
+    import signal
+    import time
+
+    from pipeline.execute import WorkerPool
+
+    with WorkerPool(1) as pool:
+        first = collect(square, [1, 2], pool=pool)
+        second = collect(square, [3], pool=pool)
+        assert {v[1] for v in first.values()} == {v[1] for v in second.values()}  # the same worker
+        os.kill(second[3][1], signal.SIGKILL)
+        time.sleep(0.5)  # the pool notices the death between the calls
+        third = collect(square, [4, 5], pool=pool)
+    assert {k: v[0] for k, v in third.items()} == {4: 16, 5: 25}
+    assert third[4][1] != second[3][1]
