@@ -1,8 +1,9 @@
 """End-to-end smoke test: `pipeline all` on a tiny sample, short paths and a coarse mesh.
 
 One module-scoped run is shared by the tests: it checks that every output exists and is valid,
-that a second run with nothing changed recomputes nothing, that changing the FEM mesh reruns only
-the FEM and the report, and that a Dask LocalCluster gives the same path results as local workers.
+that a second run with nothing changed recomputes nothing, that changing a footing option reruns
+only the FEM and the report, and that a Dask LocalCluster gives the same path results as local
+workers.
 """
 import json
 import time
@@ -28,6 +29,11 @@ def tiny_material(folder) -> str:
     config = config.replace("paths", calibration_p0=(300e3,))
     # the ψ-sensitivity footings are tested in test_fem_stage; here they would only add minutes
     config = config.replace("fem", mesh_level=0, dilatancy_sensitivity=())
+    # All six are fitted; the FEM gets a Lode-dependent criterion (own run and plane-strain MC
+    # cross-check) without the smooth cones' dear return mapping: MN, the best AICc here, took
+    # 51 CPU s of the 90 s of this footing stage, UST 5.5 of 33. The choice by AICc is
+    # test_criteria_stage's; LD and MN footings are test_fem_stage's.
+    config = config.replace("fit", chosen="UST")
     path = folder / "tiny.toml"
     path.write_text(cfg.dump(config))
     return str(path)
@@ -58,9 +64,10 @@ def test_every_output_is_there_and_valid(run_dir):
     with xr.open_dataset(out / "deviatoric.nc") as ds:
         assert list(ds["path"].values) == ["b0", "b0.2", "b0.4", "b0.6", "b0.8", "b1"]
     criteria = json.loads((out / "criteria.json").read_text())
-    assert criteria["chosen"] in ("MC", "DP", "UST", "VE", "LD", "MN")
+    assert set(criteria["criteria"]) == {"MC", "DP", "UST", "VE", "LD", "MN"}  # every criterion fitted
+    assert criteria["chosen"] == "UST" and criteria["selection"]["by"] == "user"
     with xr.open_dataset(out / "footing.nc") as ds:
-        assert set(ds["criterion"].values) >= {"MC", "DP"}
+        assert list(ds["criterion"].values) == ["UST", "MC", "DP"]
         reached = ds["limit_reached"].values.astype(bool)
         # a bearing capacity only where the criterion's own curve reached its limit load, else NaN
         assert np.all(ds["bearing_capacity"].values[reached] > 0)
@@ -117,10 +124,12 @@ def test_editing_a_lab_csv_redraws_the_report(run_dir, tmp_path):
     assert outputs() == stages_before  # only the report: no stage upstream of it reran
 
 
-def test_changing_the_mesh_reruns_only_fem_and_report(run_dir):
+def test_changing_a_footing_option_reruns_only_fem_and_report(run_dir):
+    # the fem hash covers the whole [fem] section: the footing width stands for the mesh level or any
+    # other footing option, and keeps the coarsest mesh (level 1 costs twice the FEM of level 0)
     material, out = run_dir
     before = _mtimes(out)
-    assert cli.main(["all", "--material", material, "--out", str(out), "--mesh-level", "1", "--quiet"]) == 0
+    assert cli.main(["all", "--material", material, "--out", str(out), "--width", "1.5", "--quiet"]) == 0
     after = _mtimes(out)
     # the record (run.json) keeps the new option and how the new outputs were made
     changed = {k for k in before if before[k] != after.get(k)} - {"pipeline.log", "manifest.json", "run.json"}
@@ -151,7 +160,7 @@ def small_material(folder) -> str:
     """The tiny material with three paths and the two one-parameter criteria (for the seeds test)."""
     config = cfg.load(tiny_material(folder))
     config = config.replace("paths", meridian=("CD", "AE"), deviatoric_b=(0.5,))
-    config = config.replace("fit", criteria=("MC", "DP"))
+    config = config.replace("fit", criteria=("MC", "DP"), chosen=None)
     path = folder / "small.toml"
     path.write_text(cfg.dump(config))
     return str(path)
