@@ -51,7 +51,8 @@ def main(argv=None) -> int:
     ap.add_argument("--target-void-ratio", type=float, default=0.87,
                     help="void ratio at 100 kPa (default: the round trip's lab samples, 0.870)")
     args = ap.parse_args(argv)
-    if args.smoke:
+    if args.smoke:  # one worker process: each costs ~2.5 CPU s to start (imports, kernels from the cache)
+        args.workers = args.workers or 1
         sizes_n, limit, eps_a_max, seeds, density_seeds, frictions = (100,), 0.01, 0.008, [1, 2], [1], (3.0,)
         target, tolerance = 1.05, 0.05  # 100 spheres pack no denser than e = 0.95
     else:

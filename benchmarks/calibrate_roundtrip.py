@@ -20,7 +20,7 @@ Both the lab curves and the calibration load at the inertial number 3e-3 of ``--
 
 ``python -m benchmarks.calibrate_roundtrip [--seeds K] [--lab-seeds L] [--workers W] [--work DIR]
 [--out DIR]`` (the goal, ``calibrate_roundtrip.json``); ``--smoke``: N = 100, two free
-parameters, five evaluations of two seeds.
+parameters, six evaluations of one seed, one worker process.
 """
 from __future__ import annotations
 
@@ -121,8 +121,9 @@ def main(argv=None) -> int:
     for scratch in ("run", "truth") if not args.reuse else ():  # a timed calibration reuses nothing
         shutil.rmtree(work / scratch, ignore_errors=True)
     work.mkdir(parents=True, exist_ok=True)
-    if args.smoke:
-        n, limit, seeds, lab_seeds = 100, 0.03, 2, 2
+    if args.smoke:  # the smallest case: one seed each; one worker process (each costs ~2.5 CPU s to start)
+        n, limit, seeds, lab_seeds = 100, 0.03, 1, 1
+        args.workers = args.workers or 1
         settings = CalibrateSettings(fixed=("young", "stiffness_ratio", "compaction_friction_deg"),
                                      friction_deg=(20.0, 35.0), design_points=4, iterations=0, batch=1,
                                      noise_groups=1, grid_points=6, seeds=seeds)

@@ -80,7 +80,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=8, help="sample seeds (1 … K)")
     ap.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
     args = ap.parse_args(argv)
-    if args.smoke:
+    if args.smoke:  # one worker process: each costs ~2.5 CPU s to start (imports, kernels from the cache)
+        args.workers = args.workers or 1
         n, limit, eps_a_max, seeds = 100, 0.01, 0.008, [1, 2]
     else:
         n, limit, eps_a_max, seeds = 1000, 0.08, 0.075, list(range(1, args.seeds + 1))

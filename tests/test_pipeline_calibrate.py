@@ -273,7 +273,9 @@ def _small_material(folder: Path) -> cfg.RunConfig:
 def round_trip(tmp_path_factory):
     folder = tmp_path_factory.mktemp("calibrate")
     config = _small_material(folder)
-    result = cal.calibrate(config, folder / "run", settings=SETTINGS, workers=2)
+    # one worker process: the suite already runs a test file per core, and each process of a
+    # round costs ~2.5 CPU s to start (imports, the compiled kernels from the cache)
+    result = cal.calibrate(config, folder / "run", settings=SETTINGS, workers=1)
     return config, folder, result
 
 
@@ -317,10 +319,45 @@ def test_a_second_call_is_up_to_date(round_trip):
     assert again.tasks_run == 0 and again.params == result.params and again.misfit == result.misfit
 
 
+def _paths_of(config, settings, run: Path, keep) -> list[str]:
+    """The stored CD paths (names in ``run``'s store) of the evaluations of ``run``'s calibration
+    whose role ``keep(role)`` accepts."""
+    held, settings = cal.prepared_at_lab_void_ratio(config, settings)
+    lab = cal.read_lab(held, settings)
+    evaluator = cal.Evaluator(held, cal.RunStore(run), lab, cs.ParameterBox.from_settings(settings),
+                              cal.strain_limit(lab), N)
+    k = settings.seeds or held.replicates.seeds
+    names = []
+    with xr.open_dataset(run / cal.SEARCH_FILE) as ds:
+        for row in range(ds.sizes["evaluation"]):
+            if keep(str(ds["role"].values[row])):
+                params = dict(zip(ds["parameter"].values, ds["value"].values[row]))
+                first = int(ds["sample_seed"].values[row])
+                names += [evaluator.key(params, p0, s)[0] for s in range(first, first + k) for p0 in lab.p0]
+    return names
+
+
+def _copy_paths(source: Path, target: Path, names) -> None:
+    """Store the CD paths ``names`` of the run directory ``source`` in ``target``, as a run that got
+    that far would have stored them."""
+    src, dst = cal.RunStore(source), cal.RunStore(target)
+    for name in names:
+        h = src.recorded_hash(name)
+        dst.put_dataset(name, src.get_dataset(name, h), h)
+
+
 @pytest.mark.slow
 def test_a_killed_calibration_resumes_from_its_stored_evaluations(round_trip, tmp_path):
-    config, _, reference = round_trip
+    """The run to be killed starts with the reference's designed evaluations stored (what a run
+    killed after its design would leave), is killed by SIGKILL once two more paths of its
+    refinement are stored (its two workers in the middle of others), and is run again: every
+    stored path is reused, every other one run, and the result is the uninterrupted one (made by
+    one worker: the result does not depend on how many)."""
+    config, folder, reference = round_trip
     out = tmp_path / "run"
+    designed = _paths_of(config, SETTINGS, folder / "run", lambda role: role == "design")
+    assert len(designed) == 2 * SETTINGS.design_points
+    _copy_paths(folder / "run", out, designed)
     script = textwrap.dedent(f"""
         from pipeline import calibrate as cal, config as cfg
         from tests.test_pipeline_calibrate import SETTINGS
@@ -335,7 +372,7 @@ def test_a_killed_calibration_resumes_from_its_stored_evaluations(round_trip, tm
                                 stdout=subprocess.DEVNULL, stderr=stderr)
     try:
         deadline = time.monotonic() + 600
-        while len(list((out / "calibration").glob("*.nc"))) < 6:
+        while len(list((out / "calibration").glob("*.nc"))) < len(designed) + 2:
             assert proc.poll() is None, errors.read_text()
             assert time.monotonic() < deadline
             time.sleep(0.2)
@@ -345,7 +382,12 @@ def test_a_killed_calibration_resumes_from_its_stored_evaluations(round_trip, tm
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    stored = len(list((out / "calibration").glob("*.nc")))
+    # stored: recorded in the store's manifest (a path written but not yet recorded when the
+    # kill came is run again)
+    store = cal.RunStore(out)
+    names = [f"calibration/{f.name}" for f in (out / "calibration").glob("*.nc")]
+    stored = sum(store.is_current(name, store.recorded_hash(name) or "") for name in names)
+    assert len(designed) < stored < 2 * reference.evaluations  # killed in the middle of the refinement
     resumed = cal.calibrate(config, out, settings=SETTINGS, workers=2)
     total = 2 * reference.evaluations
     assert resumed.tasks_run == total - stored  # every stored path reused, every other one run
@@ -370,10 +412,13 @@ def test_an_evaluation_is_the_mean_over_its_seeds_and_the_lab_seed_gives_the_lab
 
     def evaluator(seeds):
         return cal.Evaluator(config, cal.RunStore(shared), lab, box, cal.strain_limit(lab), N,
-                             workers=2, seeds=seeds, preparation_p0=100e3)
+                             workers=1, seeds=seeds, preparation_p0=100e3)
 
     one = evaluator((LAB_SEED,))
-    lab_seed = one.features(one.paths([(TRUE, LAB_SEED)])[0])
+    # every path of the test in one round of workers; the evaluations below find them stored
+    at_u = one.params(u)
+    runs = one.paths([(TRUE, LAB_SEED), (at_u, CALIBRATION_SEED), (at_u, LAB_SEED)])
+    lab_seed = one.features(runs[0])
     # the lab path stopped at its own limit with a last record there; up to its last full record
     # interval the two runs are the same computation
     inside = np.concatenate([np.tile(t.grid <= raw["eps_a"][-2], 2) for t, raw in zip(lab.targets, lab.raw)])
@@ -381,8 +426,10 @@ def test_an_evaluation_is_the_mean_over_its_seeds_and_the_lab_seed_gives_the_lab
     assert np.allclose(lab_seed[inside], lab.problem.lab[inside], rtol=0, atol=1e-6)
     # the unit-cube point is the truth to the last bit or so: a DEM run is chaotic in its parameters,
     # so the averaging is checked on the point itself
-    both = evaluator((CALIBRATION_SEED, LAB_SEED))(u)[0]
+    pair = evaluator((CALIBRATION_SEED, LAB_SEED))
+    both = pair(u)[0]
     singles = [evaluator((s,))(u)[0] for s in (CALIBRATION_SEED, LAB_SEED)]
+    assert pair.ran == 0
     assert np.allclose(both, 0.5 * (singles[0] + singles[1]), rtol=0, atol=1e-14)
     assert not np.allclose(singles[0], singles[1], atol=1e-3)  # two seeds differ: the mean is neither
 
@@ -423,7 +470,7 @@ def small_calibration(round_trip):
     small = dataclasses.replace(config, calibrate=SMALL, lab=dataclasses.replace(config.lab, void_ratio=SMALL_VOID_RATIO))
     path.write_text(cfg.dump(small.replace("sample", void_ratio_tolerance=0.02)))
     small = cfg.load(str(path))
-    return small, cal.calibrate(small, folder / "small_run", workers=2), folder / "small_run"
+    return small, cal.calibrate(small, folder / "small_run", workers=1), folder / "small_run"
 
 
 @pytest.mark.slow
@@ -466,14 +513,20 @@ def test_with_a_lab_void_ratio_every_sample_is_prepared_to_it(small_calibration)
 
 @pytest.mark.slow
 def test_calibrate_on_a_dask_cluster_gives_the_local_result(small_calibration, tmp_path):
+    """The CLI with --scheduler on a Dask LocalCluster: the search, the outputs and the paths it
+    runs on the cluster (the local run's stored, but for one designed set and the calibrated
+    one, so that tasks of both rounds run remotely) give the local search dataset, identical."""
     distributed = pytest.importorskip("distributed")
     config, result, out = small_calibration
     remote = tmp_path / "remote"
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+    designed = _paths_of(config, config.calibrate, out, lambda role: role == "design")
+    _copy_paths(out, remote, designed[2:])
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
                                   dashboard_address=None) as cluster:
         status = cli.main(["calibrate", "--material", config.source, "--out", str(remote), "--quiet",
                            "--scheduler", cluster.scheduler_address])
     assert status == 0
+    assert len(list((remote / "calibration").glob("*.nc"))) == len(list((out / "calibration").glob("*.nc")))
     with xr.open_dataset(out / cal.SEARCH_FILE) as a, xr.open_dataset(remote / cal.SEARCH_FILE) as b:
         xr.testing.assert_identical(a.drop_attrs(), b.drop_attrs())
         assert a.attrs["summaries"] == b.attrs["summaries"]
