@@ -11,8 +11,10 @@ too, the four contact parameters free, and must reproduce them: peak q/p within 
 10 %, ε_v at the peak within 0.3 % absolute, the peak friction angle within 1°, in 20 minutes or
 less on this machine.
 Printed and written to JSON beside: the recovered parameters against the true ones with their
-posterior spread, the wall time, the CPU time and the machine load, the calibrated set on other
-seeds (the noise check), and the true parameters' own reproduction on the calibration's seeds
+posterior spread, the wall time, the CPU time and the machine load, the unseen-seed check (the
+calibrated set re-simulated on seeds the search never used, ``noise_groups``: its reproduction
+against the goals, ``reproduction_on_other_seeds``, and its misfit against the lab curves,
+``unseen_seed_check``), and the true parameters' own reproduction on the calibration's seeds
 (how far the seed-to-seed scatter alone puts the curves apart).
 
 Both the lab curves and the calibration load at the inertial number 3e-3 of ``--fidelity quick``

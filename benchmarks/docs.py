@@ -450,9 +450,21 @@ def calibrate_roundtrip(results: Path, name: str = "calibrate_roundtrip.json") -
             f"Misfit {d['misfit']:.3g}; the true parameters on the calibration seed{'s' if k > 1 else ''} "
             f"{d['truth_misfit_on_calibration_seed']:.3g}; "
             + (f"the calibrated ones on other seeds against their own {d['replicate_misfit']:.3g}"
-               if d["replicate_misfit"] is not None else "no replicate seed") + ".\n\n" + table + "\n"
+               if d["replicate_misfit"] is not None else "no replicate seed") + _unseen(d) + ".\n\n" + table + "\n"
             + _table(["parameter", "true", "calibrated", "posterior mean ± std", "5 %–95 %"], params)
             + f"\nCorrelated pairs (|r| > 0.7): {pairs}.\n")
+
+
+def _unseen(d: dict) -> str:
+    """The unseen-seed check of a calibrate_roundtrip result: the calibrated set on seeds the search
+    never used, its misfit against the lab curves (or why it failed)."""
+    k = len(d.get("calibration_seeds", [1]))
+    out = []
+    for check in d.get("unseen_seed_check") or []:
+        seeds = f"{check['first_seed']}–{check['first_seed'] + k - 1}" if k > 1 else f"{check['first_seed']}"
+        out.append(f"; on the unseen seeds {seeds} " + (f"failed ({check['failed']})" if check["failed"] else
+                   f"against the lab {check['misfit']:.3g} (void ratio {check['void_ratio']:.4f})"))
+    return "".join(out)
 
 
 def calibrate_scatter(results: Path) -> str:
@@ -652,6 +664,8 @@ TABLES = {
     "calibrate_roundtrip_one_seed": lambda results: calibrate_roundtrip(results, "calibrate_roundtrip_one_seed.json"),
     "calibrate_roundtrip_misfit_term":
         lambda results: calibrate_roundtrip(results, "calibrate_roundtrip_misfit_term.json"),
+    "calibrate_roundtrip_without_fma":
+        lambda results: calibrate_roundtrip(results, "calibrate_roundtrip_without_fma.json"),
 }
 
 
