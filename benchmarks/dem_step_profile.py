@@ -24,8 +24,10 @@ compared with whole steps of :func:`dem.engine.advance` (the phases inside one c
   handed over, the state checked after the call) plus one :func:`dem.measure.measure`, per chunk
   of 1000 steps as the apparatus runs them.
 
-A call from Python to a compiled function costs a dispatch that the compiled loop does not pay;
-a call of a trivial compiled function measures it and is subtracted from each phase.
+A call from Python to a compiled function costs a dispatch that the compiled loop does not pay:
+a call of a trivial compiled function measures it and is subtracted from each phase, and for the
+threaded kernel, whose named tuples of arrays Python must unbox at every call (some 60 k
+instructions, eight times the trivial dispatch), the same call on a state of two spheres.
 
 Wall-clock time is what the machine gives (it is shared: state the load). With ``--callgrind``
 the same phases are counted in instructions instead (``valgrind --tool=callgrind``, one child
@@ -123,10 +125,22 @@ def phases(state, control, repeats: int, meter) -> None:
     def task(name, do_energy=False):
         return lambda: kernels.each_chunk(name, stepping, law, p, v, w, do_energy, sums)
 
+    # the threaded kernel called from Python on two spheres: the unboxing of its named tuples of
+    # arrays, which a call from Python pays and the compiled loop does not (far more than `dispatch`)
+    from dem.engine import make_state
+
+    two = make_state(np.array([[0.0, 0, 0], [1.99e-3, 0, 0]]), np.array([1e-3, 1e-3]),
+                     [-2e-3, 4e-3, -2e-3, 2e-3, -2e-3, 2e-3], law, dt=1e-8)
+    advance(two, 1, control, energy_interval=ENERGY_INTERVAL, threaded=False)  # its list built
+    two_args = (two.stepping(), two.law, two.particles(), two.verlet(), two.walls(), False, sums)
+    kernels.each_chunk(np.int64(kernels.MOVE), *two_args)
+
     whole = state.copy()
     meter.measure("step", lambda: advance(whole, repeats, control, energy_interval=ENERGY_INTERVAL, threaded=False),
                   repeats)
     meter.measure("dispatch", run(lambda: kernels.wall_areas(w.pos), repeats), repeats)
+    meter.measure("threaded call", run(lambda: kernels.each_chunk(np.int64(kernels.MOVE), *two_args), repeats),
+                  repeats)
     meter.measure("pair loop", run(task(kernels.PAIRS), repeats), repeats)
     meter.measure("particle loop", run(task(kernels.MOVE), repeats), repeats)
     meter.measure("particle loop with energy", run(task(kernels.MOVE, True), repeats), repeats)
@@ -143,11 +157,12 @@ def phases(state, control, repeats: int, meter) -> None:
 def breakdown(raw: dict, rebuilds_per_step: float) -> dict:
     """Per-step cost of each phase from the raw per-call figures."""
     d = raw["dispatch"]
+    t = raw.get("threaded call", d)  # profiles before it was measured subtracted the dispatch only
     out = {
-        "pair loop": raw["pair loop"] - d,
-        "particle loop": raw["particle loop"] - d,
+        "pair loop": raw["pair loop"] - t,
+        "particle loop": raw["particle loop"] - t,
         "servo": raw["servo"] - d,
-        "energy books": (raw["particle loop with energy"] - raw["particle loop"] + raw["contact energy"] - d)
+        "energy books": (raw["particle loop with energy"] - raw["particle loop"] + raw["contact energy"] - t)
         / ENERGY_INTERVAL,
         "list rebuild": (raw["list rebuild"] - d) * rebuilds_per_step,
         "Python between calls": (raw["advance of 0 steps"] + raw["measure"]) / CHUNK,
