@@ -29,11 +29,6 @@ def tiny_material(folder) -> str:
     config = config.replace("paths", calibration_p0=(300e3,))
     # the ψ-sensitivity footings are tested in test_fem_stage; here they would only add minutes
     config = config.replace("fem", mesh_level=0, dilatancy_sensitivity=())
-    # All six are fitted; the FEM gets a Lode-dependent criterion (own run and plane-strain MC
-    # cross-check) without the smooth cones' dear return mapping: MN, the best AICc here, took
-    # 51 CPU s of the 90 s of this footing stage, UST 5.5 of 33. The choice by AICc is
-    # test_criteria_stage's; LD and MN footings are test_fem_stage's.
-    config = config.replace("fit", chosen="UST")
     path = folder / "tiny.toml"
     path.write_text(cfg.dump(config))
     return str(path)
@@ -65,9 +60,10 @@ def test_every_output_is_there_and_valid(run_dir):
         assert list(ds["path"].values) == ["b0", "b0.2", "b0.4", "b0.6", "b0.8", "b1"]
     criteria = json.loads((out / "criteria.json").read_text())
     assert set(criteria["criteria"]) == {"MC", "DP", "UST", "VE", "LD", "MN"}  # every criterion fitted
-    assert criteria["chosen"] == "UST" and criteria["selection"]["by"] == "user"
+    chosen = criteria["chosen"]
+    assert chosen in criteria["criteria"] and criteria["selection"]["by"] != "user"
     with xr.open_dataset(out / "footing.nc") as ds:
-        assert list(ds["criterion"].values) == ["UST", "MC", "DP"]
+        assert list(ds["criterion"].values) == list(dict.fromkeys([chosen, "MC", "DP"]))
         reached = ds["limit_reached"].values.astype(bool)
         # a bearing capacity only where the criterion's own curve reached its limit load, else NaN
         assert np.all(ds["bearing_capacity"].values[reached] > 0)
@@ -160,7 +156,7 @@ def small_material(folder) -> str:
     """The tiny material with three paths and the two one-parameter criteria (for the seeds test)."""
     config = cfg.load(tiny_material(folder))
     config = config.replace("paths", meridian=("CD", "AE"), deviatoric_b=(0.5,))
-    config = config.replace("fit", criteria=("MC", "DP"), chosen=None)
+    config = config.replace("fit", criteria=("MC", "DP"))
     path = folder / "small.toml"
     path.write_text(cfg.dump(config))
     return str(path)
