@@ -28,7 +28,9 @@ def material(folder: Path) -> str:
     # three paths and the two one-parameter criteria keep the four runs of this module short
     config = config.replace("paths", meridian=("CD", "AE"), deviatoric_b=(0.5,), calibration_p0=(300e3,))
     config = config.replace("fit", criteria=("MC", "DP"))
-    config = config.replace("fem", mesh_level=0, dilatancy="associated", compare=("DP",), dilatancy_sensitivity=())
+    # ψ = 0 reaches a limit load within a few percent of B (associated flow at these angles runs to the
+    # end of the load path without one: 31 against 11 CPU s), and a finite capacity is a sharper comparison
+    config = config.replace("fem", mesh_level=0, dilatancy=0.0, compare=("DP",), dilatancy_sensitivity=())
     path = folder / "faults.toml"
     path.write_text(cfg.dump(config))
     return str(path)
