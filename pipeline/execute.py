@@ -68,10 +68,11 @@ class WorkerPool:
                 initializer=exit_with_parent, initargs=(os.getpid(),))
         return self._executor
 
-    def start(self) -> None:
-        """Start every worker now (each imports the package on its own), not at the first tasks."""
+    def start(self, tasks: int) -> None:
+        """Start the workers that ``tasks`` tasks will use now (each imports the package on its
+        own), not at the first task."""
         executor = self.executor()
-        for future in [executor.submit(os.getpid) for _ in range(self.workers)]:
+        for future in [executor.submit(os.getpid) for _ in range(min(self.workers, tasks))]:
             future.add_done_callback(lambda f: f.exception())  # a worker lost here shows at the next task
 
     def close(self, *, cancel: bool = False) -> None:

@@ -312,7 +312,9 @@ class Run:
         if not batches:
             return
         if self.options.scheduler is None:
-            self.pool.start()
+            seeds = len(d.seeds())
+            self.pool.start(sum(len(self.config.paths.calibration_p0) if stage == "calibration"
+                                else seeds * len(d.family_specs(stage)) for stage in batches))
         work = [(stage, self._calibration_jobs() if stage == "calibration" else self._family_jobs(stage),
                  d.limit("meridian" if stage == "calibration" else stage), self._forced(stage)) for stage in batches]
         t0 = time.perf_counter()
