@@ -604,6 +604,28 @@ def pipeline_time(results: Path) -> str:
                      *(f"{row['stages'][s]:g}" if s in row["stages"] else "" for s in stages), verdict])
     return _table(["fidelity", "Numba cache", "wall s", "load before", *(f"{s} s" for s in stages), "goal"], rows)
 
+def pipeline_time_breakdown(results: Path) -> str:
+    """Where one warm ``pipeline all`` spends its CPU time (``pipeline_time --breakdown``)."""
+    d = _load(results, "pipeline_time_breakdown.json")
+    parts, total = d["replay"]["parts"], d["replay"]["total"]
+    rows = [[label, f"{seconds:.1f}", f"{100 * seconds / total:.0f} %"]
+            for label, seconds in sorted(parts.items(), key=lambda kv: -kv[1])]
+    rest = total - sum(parts.values())
+    rows.append(["the rest (hashing, logging, datasets assembled, FEM results in this process)", f"{rest:.1f}",
+                 f"{100 * rest / total:.0f} %"])
+    rows.append(["**all, in one process**", f"**{total:.1f}**", "100 %"])
+    start = d["worker_start"]
+    runs = [[r["tree"], f"{r['seconds']:.1f}", f"{r['cpu_seconds']:.1f}", f"{r['load_average_before'][0]:.1f}"]
+            for r in d["runs"]]
+    return (f"`--fidelity {d['fidelity']}`, warm cache, the workers' tasks run in the measuring process one "
+            "after another (CPU seconds):\n\n" + _table(["part", "CPU s", "share"], rows)
+            + f"\nA worker's start-up, in a fresh interpreter: {start['start_up_cpu_s']:.1f} CPU s before its first "
+            f"path's own work ({start['import_cpu_s']:.1f} s of imports, {start['kernel_load_cpu_s']:.1f} s to load the "
+            "path's kernels from the cache).\n\n"
+            f"The command itself ({d['workers']} workers; `baseline` is the package before one worker pool served "
+            "every stage):\n\n" + _table(["tree", "wall s", "CPU s (with the workers)", "load before"], runs))
+
+
 # --- provenance ----------------------------------------------------------------------------------
 
 _JSON_NAME = re.compile(r"\b[\w.-]+\.json\b")
@@ -660,7 +682,7 @@ TABLES = {
     "calibrate_roundtrip": calibrate_roundtrip, "calibrate_vs_grainlearning": calibrate_vs_grainlearning,
     "failure_estimator": failure_estimator, "fine_preset_cost": fine_preset_cost,
     "calibrate_scatter": calibrate_scatter, "calibrate_preparation": calibrate_preparation,
-    "pipeline_time": pipeline_time, "provenance": provenance,
+    "pipeline_time": pipeline_time, "pipeline_time_breakdown": pipeline_time_breakdown, "provenance": provenance,
     "calibrate_roundtrip_one_seed": lambda results: calibrate_roundtrip(results, "calibrate_roundtrip_one_seed.json"),
     "calibrate_roundtrip_misfit_term":
         lambda results: calibrate_roundtrip(results, "calibrate_roundtrip_misfit_term.json"),
