@@ -274,8 +274,7 @@ def compact_to_void_ratio(state, law: ContactLaw, settings: SampleSettings, p: f
                 state.law[MU] = math.tan(math.radians(phi))
                 arrested = False
                 continue
-            if arrested:  # settled above the window's stop after an arrest: compact on from its friction
-                arrested = False
+            arrested = False  # settled above the window's stop (after an arrest, too): compact on
             if phi == 0.0:
                 if err <= settings.stress_tolerance and unbalanced <= settings.unbalanced_tolerance:
                     raise VoidRatioError(

@@ -123,7 +123,6 @@ class FreeBlockSolver:
         self.free = np.asarray(free, dtype=bool)
         self._pattern = None  # (indptr, indices) of the full CSR pattern
         self._last = self._start = (None, None)  # (matrix, its factorisation)
-        self._ldl = {False: _SymmetricFactor(), True: _SymmetricFactor()}  # for the last matrix, the start tangent
 
     def _setup(self, K: sp.csr_matrix) -> None:
         free = self.free
@@ -146,7 +145,7 @@ class FreeBlockSolver:
         upper = sp.triu(slots, format="csc")
         upper.sort_indices()
         self._upper = (upper.data.astype(np.int64) - 1, upper.indices, upper.indptr)
-        self._ldl = {False: _SymmetricFactor(), True: _SymmetricFactor()}
+        self._ldl = {False: _SymmetricFactor(), True: _SymmetricFactor()}  # the last matrix's, the start tangent's
 
     def _block(self, K: sp.csr_matrix) -> sp.csc_matrix:
         n = self._order.size

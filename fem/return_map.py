@@ -200,8 +200,8 @@ def return_map(trial: np.ndarray, criterion, elasticity: Elasticity, dilatancy_d
             s, A, k, iterations = _smooth_closest_point(t, criterion, elasticity, scale[plastic])
         elif pyramid:
             s, A, k, iterations = _pyramid_closest_point(t, criterion, elasticity)
-        elif dilatancy_deg is None and mohr_coulomb_of(criterion) is not None:
-            s, A, k, iterations = _mohr_coulomb_closest_point(t, *mohr_coulomb_of(criterion), elasticity)
+        elif dilatancy_deg is None and (mohr_coulomb := mohr_coulomb_of(criterion)) is not None:
+            s, A, k, iterations = _mohr_coulomb_closest_point(t, *mohr_coulomb, elasticity)
         elif dilatancy_deg is None:
             s, A, k, iterations = _closest_point(t, criterion, elasticity, geometry, scale[plastic])
         else:
